@@ -1,0 +1,3 @@
+from morph_warp.cli.main import main
+
+raise SystemExit(main())
