@@ -80,6 +80,15 @@ class Motion:
         )
         return replace(base, **changes) if changes else base
 
+    def frames(self, start: int, stop: int) -> "Motion":
+        """The sub-clip of frames [start, stop) (copied)."""
+        sl = slice(start, stop)
+        return self.copy(
+            joints=self.joints[sl],
+            rotations=None if self.rotations is None else self.rotations[sl],
+            root_translation=None if self.root_translation is None else self.root_translation[sl],
+        )
+
     def translated(self, offset) -> "Motion":
         """The same motion moved rigidly by ``offset`` (3,) metres."""
         offset = np.asarray(offset, dtype=np.float32)

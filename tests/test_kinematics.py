@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+
+from morph_warp.motion import quat
+from morph_warp.motion.kinematics import forward_kinematics, inverse_kinematics, pose_bodies
+from morph_warp.motion.motion import Motion
+from morph_warp.motion.skeleton import smpl_skeleton
+
+
+@pytest.fixture(scope="module")
+def random_pose():
+    rng = np.random.default_rng(1)
+    t = 64
+    rot = quat.random((t, 24), rng, max_angle=2.0)
+    root = rng.normal(size=(t, 3))
+    return rot, root
+
+
+def test_fk_rest_pose_matches_skeleton_table():
+    sk = smpl_skeleton()
+    g, p = forward_kinematics(quat.identity((1, 24)), sk.offsets[:1], sk)
+    np.testing.assert_allclose(p[0], sk.rest_positions(), atol=1e-12)
+    np.testing.assert_allclose(g[0], quat.identity((24,)), atol=1e-12)
+
+
+@pytest.mark.parametrize("joint_count", [24, 22])
+def test_fk_ik_fk_round_trip_within_1mm(random_pose, joint_count):
+    rot, root = random_pose
+    _, p = forward_kinematics(rot, root)
+    ik = inverse_kinematics(p[:, :joint_count])
+    _, p2 = forward_kinematics(ik.rotations, ik.root_translation)
+    err = np.linalg.norm(p2[:, :joint_count] - p[:, :joint_count], axis=-1)
+    assert err.max() < 1e-3
+    assert ik.residual_m.max() < 1e-3
+
+
+def test_ik_residual_reports_bone_length_drift(random_pose):
+    rot, root = random_pose
+    _, p = forward_kinematics(rot, root)
+    stretched = p.copy()
+    stretched[:, 15] += 0.05 * (p[:, 15] - p[:, 12]) / np.linalg.norm(p[:, 15] - p[:, 12], axis=-1, keepdims=True)
+    ik = inverse_kinematics(stretched)
+    # the head bone got 5 cm longer; IK keeps the direction, so the head misses by 5 cm, others do not
+    np.testing.assert_allclose(ik.residual_m[:, 15], 0.05, atol=1e-4)
+    assert np.delete(ik.residual_m, 15, axis=1).max() < 1e-3
+
+
+def test_pose_bodies_keeps_joint_positions(random_pose):
+    rot, root = random_pose
+    _, p = forward_kinematics(rot, root)
+    m = Motion(joints=p[:, :22], fps=20)
+    bodies = pose_bodies(m)
+    assert bodies.shape == (p.shape[0], 24, 7)
+    np.testing.assert_allclose(bodies[:, :22, :3], p[:, :22], atol=1e-5)
+    # 22 joints do not observe the wrist's rotation: the hands extend the forearm by the hand bone
+    sk = smpl_skeleton()
+    for hand, wrist, elbow in ((22, 20, 18), (23, 21, 19)):
+        forearm = p[:, wrist] - p[:, elbow]
+        hand_dir = bodies[:, hand, :3] - p[:, wrist]
+        np.testing.assert_allclose(np.linalg.norm(hand_dir, axis=-1), np.linalg.norm(sk.offsets[hand]), atol=1e-6)
+        cos = np.sum(forearm * hand_dir, -1) / np.linalg.norm(forearm, axis=-1) / np.linalg.norm(hand_dir, axis=-1)
+        rest = sk.offsets[wrist] @ sk.offsets[hand] / np.linalg.norm(sk.offsets[wrist]) / np.linalg.norm(sk.offsets[hand])
+        np.testing.assert_allclose(cos, rest, atol=1e-4)
+
+
+def test_ik_residual_on_real_mdm_clips_is_bounded(shared_data):
+    from morph_warp.motion.formats import read_motions
+
+    clips = read_motions(shared_data / "mdm_text" / "walk_pick_toolbox_results.npy")
+    clips += read_motions(shared_data / "mdm_text" / "run_in_circle_results.npy")
+    for clip in clips:
+        res_mm = inverse_kinematics(clip.joints).residual_m * 1000.0
+        print(f"{clip.name}: IK residual mean {res_mm.mean():.1f} mm, max {res_mm.max():.1f} mm")
+        # generated bone lengths drift by a few cm (data README); the retarget stays within that
+        assert res_mm.mean() < 40.0
+        assert res_mm.max() < 200.0
