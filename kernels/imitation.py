@@ -1,0 +1,348 @@
+"""Fused per-world imitation kernels: observation, and reward + termination.
+
+Layout (N worlds, B bodies per world, F reference frames in the whole motion library):
+- body_q (N*B,) wp.transform, world Z-up metres; body_qd (N*B,) wp.spatial_vector with Newton's
+  convention (linear velocity of the body's centre of mass, angular velocity), world frame, m/s, rad/s;
+  body_com (N*B,) wp.vec3 centre of mass in the body frame, metres.
+- reference library: ref_pos, ref_vel, ref_angvel (F*B,) wp.vec3 and ref_rot (F*B,) wp.quat: body
+  origin positions (m), origin linear velocities (m/s), angular velocities (rad/s), orientations,
+  all world frame; ``frame`` (N,) int32 the library frame each world's simulation is at.
+
+The heading frame of a world is the yaw of its simulated root (body 0): the rotation about +Z that
+takes the root's local +X axis, projected on the floor, onto world +X. Observations are expressed
+in it, relative to the simulated root position.
+
+Observation of one world, D = B*39 + 1 float32 values, in this order (each block B bodies x width):
+  [0]            root height above the floor (m)
+  ref_rot        B x 6  reference orientation l+1 (first two columns of its matrix, heading frame)
+  ref_pos        B x 3  reference position l+1 minus simulated root position (heading frame, m)
+  d_rot          B x 6  rotation from simulated to reference orientation, q_ref * q_sim^-1 (6-D, heading frame)
+  d_pos          B x 3  reference position l+1 minus simulated position (heading frame, m)
+  d_vel          B x 3  reference velocity l+1 minus simulated origin velocity (heading frame, m/s)
+  d_angvel       B x 3  reference angular velocity l minus simulated angular velocity (heading frame, rad/s)
+  sim_rot        B x 6  simulated orientation (heading frame)
+  sim_pos        B x 3  simulated position minus root position (heading frame, m)
+  sim_vel        B x 3  simulated origin velocity (heading frame, m/s)
+  sim_angvel     B x 3  simulated angular velocity (heading frame, rad/s)
+The first six blocks are the paper's state s_l; the last four (the simulated body state, as in PHC)
+let the policy see its own pose directly.
+
+Reward terms of one world after a step (unscaled; weights live in the config), columns of (N, 5):
+  0 rot     exp(-k_rot * mean_b angle(q_ref, q_sim)^2)           (angle in radians)
+  1 pos     exp(-k_pos * mean_b,xyz (p_ref - p_sim)^2)           (metres)
+  2 vel     exp(-k_vel * mean_b,xyz (v_ref - v_sim)^2)           (m/s)
+  3 angvel  exp(-k_angvel * mean_b,xyz (w_ref - w_sim)^2)        (rad/s)
+  4 energy  -sum_dof |tau * qdot| (W), tau = ke (q_target - q) - kd qdot of each hinge DoF
+This is the squared-error form of the Morph code and PHC; DESIGN.md's k defaults are
+k_pos 100, k_rot 10, k_vel 0.1, k_angvel 0.1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+OBS_PER_BODY = 39
+REWARD_TERMS = ("rot", "pos", "vel", "angvel", "energy")
+
+
+def observation_size(body_count: int) -> int:
+    return body_count * OBS_PER_BODY + 1
+
+
+@wp.func
+def heading_inverse(q_root: wp.quat) -> wp.quat:
+    """Rotation about +Z that undoes the root's yaw."""
+    x = wp.quat_rotate(q_root, wp.vec3(1.0, 0.0, 0.0))
+    yaw = wp.atan2(x[1], x[0])
+    return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), -yaw)
+
+
+@wp.func
+def write_rot6(obs: wp.array2d[float], w: int, col: int, q: wp.quat):
+    c0 = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
+    c1 = wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0))
+    obs[w, col + 0] = c0[0]
+    obs[w, col + 1] = c0[1]
+    obs[w, col + 2] = c0[2]
+    obs[w, col + 3] = c1[0]
+    obs[w, col + 4] = c1[1]
+    obs[w, col + 5] = c1[2]
+
+
+@wp.func
+def write_vec3(obs: wp.array2d[float], w: int, col: int, v: wp.vec3):
+    obs[w, col + 0] = v[0]
+    obs[w, col + 1] = v[1]
+    obs[w, col + 2] = v[2]
+
+
+@wp.func
+def origin_velocity(qd: wp.spatial_vector, X: wp.transform, com: wp.vec3) -> wp.vec3:
+    """Linear velocity of the body origin from Newton's COM-referenced twist."""
+    w = wp.spatial_bottom(qd)
+    r = wp.quat_rotate(wp.transform_get_rotation(X), com)
+    return wp.spatial_top(qd) - wp.cross(w, r)
+
+
+@wp.kernel
+def imitation_observation_kernel(
+    body_q: wp.array[wp.transform],
+    body_qd: wp.array[wp.spatial_vector],
+    body_com: wp.array[wp.vec3],
+    ref_pos: wp.array[wp.vec3],
+    ref_rot: wp.array[wp.quat],
+    ref_vel: wp.array[wp.vec3],
+    ref_angvel: wp.array[wp.vec3],
+    frame: wp.array[wp.int32],
+    clip_last: wp.array[wp.int32],
+    body_count: int,
+    # outputs
+    obs: wp.array2d[float],
+):
+    w = wp.tid()
+    B = body_count
+    root = body_q[w * B]
+    root_p = wp.transform_get_translation(root)
+    hinv = heading_inverse(wp.transform_get_rotation(root))
+    f = frame[w]
+    f_next = wp.min(f + 1, clip_last[w])
+    obs[w, 0] = root_p[2]
+    for b in range(B):
+        X = body_q[w * B + b]
+        p = wp.transform_get_translation(X)
+        q = wp.transform_get_rotation(X)
+        qd = body_qd[w * B + b]
+        v = origin_velocity(qd, X, body_com[w * B + b])
+        om = wp.spatial_bottom(qd)
+        rp = ref_pos[f_next * B + b]
+        rq = ref_rot[f_next * B + b]
+        rv = ref_vel[f_next * B + b]
+        rw = ref_angvel[f * B + b]
+        write_rot6(obs, w, 1 + b * 6, hinv * rq)
+        write_vec3(obs, w, 1 + B * 6 + b * 3, wp.quat_rotate(hinv, rp - root_p))
+        write_rot6(obs, w, 1 + B * 9 + b * 6, hinv * (rq * wp.quat_inverse(q)) * wp.quat_inverse(hinv))
+        write_vec3(obs, w, 1 + B * 15 + b * 3, wp.quat_rotate(hinv, rp - p))
+        write_vec3(obs, w, 1 + B * 18 + b * 3, wp.quat_rotate(hinv, rv - v))
+        write_vec3(obs, w, 1 + B * 21 + b * 3, wp.quat_rotate(hinv, rw - om))
+        write_rot6(obs, w, 1 + B * 24 + b * 6, hinv * q)
+        write_vec3(obs, w, 1 + B * 30 + b * 3, wp.quat_rotate(hinv, p - root_p))
+        write_vec3(obs, w, 1 + B * 33 + b * 3, wp.quat_rotate(hinv, v))
+        write_vec3(obs, w, 1 + B * 36 + b * 3, wp.quat_rotate(hinv, om))
+
+
+@wp.kernel
+def imitation_reward_kernel(
+    body_q: wp.array[wp.transform],
+    body_qd: wp.array[wp.spatial_vector],
+    body_com: wp.array[wp.vec3],
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    joint_target: wp.array[float],
+    dof_ke: wp.array[float],
+    dof_kd: wp.array[float],
+    ref_pos: wp.array[wp.vec3],
+    ref_rot: wp.array[wp.quat],
+    ref_vel: wp.array[wp.vec3],
+    ref_angvel: wp.array[wp.vec3],
+    frame: wp.array[wp.int32],
+    clip_last: wp.array[wp.int32],
+    body_count: int,
+    coords_per_world: int,
+    dofs_per_world: int,
+    hinge_coord_start: int,
+    hinge_dof_start: int,
+    k_rot: float,
+    k_pos: float,
+    k_vel: float,
+    k_angvel: float,
+    max_mpjpe: float,
+    # outputs
+    terms: wp.array2d[float],
+    mpjpe: wp.array[float],
+    terminated: wp.array[wp.int32],
+    truncated: wp.array[wp.int32],
+):
+    w = wp.tid()
+    B = body_count
+    f = frame[w]
+    e_rot = float(0.0)
+    e_pos = float(0.0)
+    e_vel = float(0.0)
+    e_ang = float(0.0)
+    err = float(0.0)
+    finite = int(1)
+    for b in range(B):
+        X = body_q[w * B + b]
+        p = wp.transform_get_translation(X)
+        q = wp.transform_get_rotation(X)
+        qd = body_qd[w * B + b]
+        v = origin_velocity(qd, X, body_com[w * B + b])
+        om = wp.spatial_bottom(qd)
+        dp = ref_pos[f * B + b] - p
+        dq = ref_rot[f * B + b] * wp.quat_inverse(q)
+        ang = 2.0 * wp.acos(wp.min(wp.abs(dq[3]) / wp.max(wp.length(dq), 1.0e-9), 1.0))
+        dv = ref_vel[f * B + b] - v
+        dw = ref_angvel[f * B + b] - om
+        e_rot += ang * ang
+        e_pos += wp.dot(dp, dp)
+        e_vel += wp.dot(dv, dv)
+        e_ang += wp.dot(dw, dw)
+        err += wp.length(dp)
+        if not (wp.isfinite(p) and wp.isfinite(v) and wp.isfinite(om)):
+            finite = 0
+    fb = float(B)
+    power = float(0.0)
+    for d in range(dofs_per_world - hinge_dof_start):
+        qi = joint_q[w * coords_per_world + hinge_coord_start + d]
+        qdi = joint_qd[w * dofs_per_world + hinge_dof_start + d]
+        tau = dof_ke[w * dofs_per_world + hinge_dof_start + d] * (
+            joint_target[w * coords_per_world + hinge_coord_start + d] - qi
+        ) - dof_kd[w * dofs_per_world + hinge_dof_start + d] * qdi
+        power += wp.abs(tau * qdi)
+    m = err / fb
+    if finite == 0 or not wp.isfinite(power):
+        terms[w, 0] = 0.0
+        terms[w, 1] = 0.0
+        terms[w, 2] = 0.0
+        terms[w, 3] = 0.0
+        terms[w, 4] = 0.0
+        mpjpe[w] = max_mpjpe * 2.0
+        terminated[w] = 1
+    else:
+        terms[w, 0] = wp.exp(-k_rot * e_rot / fb)
+        terms[w, 1] = wp.exp(-k_pos * e_pos / (3.0 * fb))
+        terms[w, 2] = wp.exp(-k_vel * e_vel / (3.0 * fb))
+        terms[w, 3] = wp.exp(-k_angvel * e_ang / (3.0 * fb))
+        terms[w, 4] = -power
+        mpjpe[w] = m
+        terminated[w] = wp.where(m > max_mpjpe, 1, 0)
+    truncated[w] = wp.where(terminated[w] == 0 and f >= clip_last[w], 1, 0)
+
+
+def _check(name, arr, shape, dtype):
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if arr.dtype != dtype:
+        raise ValueError(f"{name}: expected dtype {dtype}, got {arr.dtype}")
+
+
+def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_count, obs, device=None):
+    """Write observations (N, observation_size(B)) for all worlds. ``ref`` = (pos, rot, vel, angvel) arrays."""
+    n = frame.shape[0]
+    _check("body_q", body_q, (n * body_count,), wp.transform)
+    _check("obs", obs, (n, observation_size(body_count)), wp.float32)
+    wp.launch(
+        imitation_observation_kernel,
+        dim=n,
+        inputs=[body_q, body_qd, body_com, *ref, frame, clip_last, body_count],
+        outputs=[obs],
+        device=device,
+    )
+
+
+def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body_count, layout, gains, max_mpjpe, out, device=None):
+    """Reward terms, MPJPE, termination and truncation of all worlds.
+
+    Args:
+        joints: (joint_q, joint_qd, joint_target) flat Newton arrays.
+        layout: (coords_per_world, dofs_per_world, hinge_coord_start, hinge_dof_start).
+        gains: (dof_ke, dof_kd, k_rot, k_pos, k_vel, k_angvel).
+        out: (terms (N, 5), mpjpe (N,), terminated (N,) int32, truncated (N,) int32).
+    """
+    n = frame.shape[0]
+    _check("body_q", body_q, (n * body_count,), wp.transform)
+    _check("terms", out[0], (n, len(REWARD_TERMS)), wp.float32)
+    dof_ke, dof_kd, k_rot, k_pos, k_vel, k_angvel = gains
+    wp.launch(
+        imitation_reward_kernel,
+        dim=n,
+        inputs=[body_q, body_qd, body_com, *joints, dof_ke, dof_kd, *ref, frame, clip_last, body_count, *layout,
+                float(k_rot), float(k_pos), float(k_vel), float(k_angvel), float(max_mpjpe)],
+        outputs=list(out),
+        device=device,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# numpy reference (tests compare the kernels with it on random data)
+
+
+def _qmul(a, b):
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
+
+
+def _qrot(q, v):
+    u, s = q[..., :3], q[..., 3:]
+    t = 2.0 * np.cross(u, v)
+    return v + s * t + np.cross(u, t)
+
+
+def _qinv(q):
+    return np.concatenate([-q[..., :3], q[..., 3:]], -1) / np.sum(q * q, -1, keepdims=True)
+
+
+def _rot6(q):
+    return np.concatenate([_qrot(q, np.array([1.0, 0, 0])), _qrot(q, np.array([0, 1.0, 0]))], -1)
+
+
+def _heading_inv(q_root):
+    x = _qrot(q_root, np.array([1.0, 0, 0]))
+    yaw = np.arctan2(x[..., 1], x[..., 0])
+    return np.stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(-yaw / 2), np.cos(-yaw / 2)], -1)
+
+
+def _sim_state(body_q, body_qd, body_com, n, B):
+    X = body_q.reshape(n, B, 7).astype(np.float64)
+    qd = body_qd.reshape(n, B, 6).astype(np.float64)
+    p, q = X[..., :3], X[..., 3:]
+    om = qd[..., 3:]
+    v = qd[..., :3] - np.cross(om, _qrot(q, body_com.reshape(n, B, 3)))
+    return p, q, v, om
+
+
+def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
+    """numpy twin of ``imitation_observation_kernel``; arrays as flat float numpy (transforms (N*B, 7))."""
+    n = frame.shape[0]
+    p, q, v, om = _sim_state(body_q, body_qd, body_com, n, B)
+    rpos, rrot, rvel, rang = (np.asarray(a, np.float64).reshape(-1, B, a.shape[-1]) for a in ref)
+    fn = np.minimum(frame + 1, clip_last)
+    hinv = _heading_inv(q[:, 0])[:, None]
+    root_p = p[:, :1]
+    rq = rrot[fn]
+    blocks = [
+        _rot6(_qmul(hinv, rq)), _qrot(hinv, rpos[fn] - root_p),
+        _rot6(_qmul(_qmul(hinv, _qmul(rq, _qinv(q))), _qinv(hinv))), _qrot(hinv, rpos[fn] - p),
+        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[frame] - om),
+        _rot6(_qmul(hinv, q)), _qrot(hinv, p - root_p), _qrot(hinv, v), _qrot(hinv, om),
+    ]
+    return np.concatenate([p[:, 0, 2:3]] + [b.reshape(n, -1) for b in blocks], -1)
+
+
+def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, layout, gains, max_mpjpe):
+    """numpy twin of ``imitation_reward_kernel`` -> (terms (N,5), mpjpe (N,), terminated, truncated)."""
+    n = frame.shape[0]
+    cpw, dpw, hc, hd = layout
+    ke, kd, k_rot, k_pos, k_vel, k_ang = gains
+    p, q, v, om = _sim_state(body_q, body_qd, body_com, n, B)
+    rpos, rrot, rvel, rang = (np.asarray(a, np.float64).reshape(-1, B, a.shape[-1]) for a in ref)
+    dq = _qmul(rrot[frame], _qinv(q))
+    ang = 2 * np.arccos(np.minimum(np.abs(dq[..., 3]) / np.linalg.norm(dq, axis=-1), 1.0))
+    jq = joints[0].reshape(n, cpw)[:, hc:]
+    jqd = joints[1].reshape(n, dpw)[:, hd:]
+    jt = joints[2].reshape(n, cpw)[:, hc:]
+    tau = ke.reshape(n, dpw)[:, hd:] * (jt - jq) - kd.reshape(n, dpw)[:, hd:] * jqd
+    terms = np.stack([
+        np.exp(-k_rot * np.mean(ang**2, -1)),
+        np.exp(-k_pos * np.mean((rpos[frame] - p) ** 2, (-1, -2))),
+        np.exp(-k_vel * np.mean((rvel[frame] - v) ** 2, (-1, -2))),
+        np.exp(-k_ang * np.mean((rang[frame] - om) ** 2, (-1, -2))),
+        -np.sum(np.abs(tau * jqd), -1),
+    ], -1)
+    mpjpe = np.mean(np.linalg.norm(rpos[frame] - p, axis=-1), -1)
+    terminated = (mpjpe > max_mpjpe).astype(np.int32)
+    truncated = ((terminated == 0) & (frame >= clip_last)).astype(np.int32)
+    return terms, mpjpe, terminated, truncated

@@ -1,0 +1,81 @@
+"""The fused imitation kernels against their numpy twins on random data."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from morph_warp.kernels import imitation as K
+
+wp.config.enable_backward = False
+wp.config.quiet = True
+
+N, B, F = 7, 24, 40
+CPW, DPW, HC, HD = 7 + 69, 6 + 69, 7, 6
+
+
+def _unit(q):
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(3)
+    body_q = np.concatenate([rng.normal(size=(N * B, 3)), _unit(rng.normal(size=(N * B, 4)))], -1).astype(np.float32)
+    body_qd = rng.normal(size=(N * B, 6)).astype(np.float32)
+    body_com = (0.05 * rng.normal(size=(N * B, 3))).astype(np.float32)
+    ref = (
+        rng.normal(size=(F * B, 3)).astype(np.float32) * 0.3 + body_q[:B, :3].mean(0),
+        _unit(rng.normal(size=(F * B, 4))).astype(np.float32),
+        rng.normal(size=(F * B, 3)).astype(np.float32),
+        rng.normal(size=(F * B, 3)).astype(np.float32),
+    )
+    frame = rng.integers(0, F - 1, size=N).astype(np.int32)
+    clip_last = np.minimum(frame + rng.integers(0, 3, size=N), F - 1).astype(np.int32)
+    joints = tuple(rng.normal(size=s).astype(np.float32) for s in ((N * CPW,), (N * DPW,), (N * CPW,)))
+    ke = rng.uniform(100, 1000, size=N * DPW).astype(np.float32)
+    kd = (ke / 10).astype(np.float32)
+    return dict(body_q=body_q, body_qd=body_qd, body_com=body_com, ref=ref, frame=frame, clip_last=clip_last,
+                joints=joints, ke=ke, kd=kd)
+
+
+def _wp(d):
+    return dict(
+        body_q=wp.array(d["body_q"], dtype=wp.transform),
+        body_qd=wp.array(d["body_qd"], dtype=wp.spatial_vector),
+        body_com=wp.array(d["body_com"], dtype=wp.vec3),
+        ref=(wp.array(d["ref"][0], dtype=wp.vec3), wp.array(d["ref"][1], dtype=wp.quat),
+             wp.array(d["ref"][2], dtype=wp.vec3), wp.array(d["ref"][3], dtype=wp.vec3)),
+        frame=wp.array(d["frame"], dtype=wp.int32),
+        clip_last=wp.array(d["clip_last"], dtype=wp.int32),
+    )
+
+
+def test_observation_matches_numpy(data):
+    a = _wp(data)
+    obs = wp.zeros((N, K.observation_size(B)), dtype=wp.float32)
+    K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, obs)
+    expect = K.observation_numpy(data["body_q"], data["body_qd"], data["body_com"], data["ref"], data["frame"], data["clip_last"], B)
+    np.testing.assert_allclose(obs.numpy(), expect, rtol=1e-4, atol=1e-4)
+
+
+def test_reward_matches_numpy(data):
+    a = _wp(data)
+    gains = (0.3, 100.0, 0.1, 0.1)  # k_rot, k_pos, k_vel, k_angvel (k_rot small so the random data gives non-zero values)
+    out = (wp.zeros((N, 5), dtype=wp.float32), wp.zeros(N, dtype=wp.float32), wp.zeros(N, dtype=wp.int32), wp.zeros(N, dtype=wp.int32))
+    joints = tuple(wp.array(j) for j in data["joints"])
+    K.launch_reward(a["body_q"], a["body_qd"], a["body_com"], joints, a["ref"], a["frame"], a["clip_last"], B,
+                    (CPW, DPW, HC, HD), (wp.array(data["ke"]), wp.array(data["kd"]), *gains), 1.0, out)
+    terms, mpjpe, term, trunc = K.reward_numpy(
+        data["body_q"], data["body_qd"], data["body_com"], data["joints"], data["ref"], data["frame"], data["clip_last"], B,
+        (CPW, DPW, HC, HD), (data["ke"], data["kd"], *gains), 1.0)
+    np.testing.assert_allclose(out[0].numpy(), terms, rtol=2e-4, atol=1e-5)
+    np.testing.assert_allclose(out[1].numpy(), mpjpe, rtol=1e-5)
+    np.testing.assert_array_equal(out[2].numpy(), term)
+    np.testing.assert_array_equal(out[3].numpy(), trunc)
+
+
+def test_launcher_rejects_wrong_shapes(data):
+    a = _wp(data)
+    obs = wp.zeros((N, 5), dtype=wp.float32)
+    with pytest.raises(ValueError, match="obs"):
+        K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, obs)
