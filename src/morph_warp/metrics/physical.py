@@ -10,9 +10,11 @@ transforms; ``h_t`` is the height of its lowest point at frame t (exact; see
 - ``skate_mm`` (mm per frame) = 1000 * mean over the T-1 transitions t -> t+1 of s_t, where s_t is
   the mean horizontal displacement |q_{t+1,k}.xy - q_{t,k}.xy| over the foot surface points q_k
   (the lowest points of the 4 foot/toe shapes, ``BodyShapes.foot``) whose height is <= eps in both
-  frames t and t+1, and s_t = 0 when no point qualifies.
+  frames t and t+1, and s_t = 0 when no point qualifies. A shape lying flat within 5 mm has its
+  lowest point in the middle of the tied face or edge (``morph_warp.motion.surface``), so a flat
+  foot's point does not jump between the corners of its sole.
 - ``pfc``: EDGE's physical foot contact score (Tseng et al. 2023, ``calc_physical_score``), per
-  clip. With joints x (T, J, 3) and dt = 1/fps: root velocity v_t = (x_{t+1,0} - x_{t,0}) / dt,
+  clip, on the joint positions (not the body surface), z up. With joints x (T, J, 3) and dt = 1/fps: root velocity v_t = (x_{t+1,0} - x_{t,0}) / dt,
   root acceleration a_t = (v_{t+1} - v_t) / dt for t = 0..T-3; its vertical component is clamped
   to >= 0, A_t = |a_t| / max_t |a_t| (the clip's maximum; fps cancels here). Per side, the
   horizontal per-frame displacement (metres, not divided by dt) of the ankle and toe joints
@@ -29,7 +31,8 @@ transforms; ``h_t`` is the height of its lowest point at frame t (exact; see
 - ``mpjpe_mm(a, b)`` = 1000 * mean over frames and joints of |a_{t,j} - b_{t,j}|, over the 22
   HumanML3D joints, or all 24 when both clips have 24.
 
-Clips need at least 4 frames (jerk is a third difference).
+Clips need at least 4 frames (jerk is a third difference). ``motion_metrics`` poses the bodies with
+``morph_warp.motion.kinematics.pose_bodies`` and uses ``smpl_body_shapes`` by default.
 """
 
 from __future__ import annotations
@@ -38,8 +41,8 @@ import numpy as np
 
 from morph_warp.kernels.mpjpe import mpjpe_per_frame
 from morph_warp.kernels.shape_height import shape_height
-from morph_warp.kernels.skate import skate_per_transition
-from morph_warp.motion.body_shapes import BodyShapes
+from morph_warp.kernels.skate import CONTACT_EPS_M, skate_per_transition
+from morph_warp.motion.body_shapes import BodyShapes, smpl_body_shapes
 from morph_warp.motion.kinematics import pose_bodies
 from morph_warp.motion.skeleton import (
     HUMANML3D_JOINT_COUNT,
@@ -51,7 +54,6 @@ from morph_warp.motion.skeleton import (
     smpl_skeleton,
 )
 
-CONTACT_EPS_M = 0.005
 MIN_FRAMES = 4
 PFC_SCALE = 10000.0
 
@@ -167,8 +169,6 @@ def clip_metrics(joints, body_transforms, fps: float, shapes: BodyShapes | None 
     if x.shape[0] < MIN_FRAMES:
         raise ValueError(f"a clip needs at least {MIN_FRAMES} frames, got {x.shape[0]}")
     if shapes is None:
-        from morph_warp.motion.body_shapes import smpl_body_shapes
-
         shapes = smpl_body_shapes()
     height, foot_points = shape_height(shapes, bt, device)
     out = contact_metrics(height, foot_points, CONTACT_EPS_M, device)
@@ -197,6 +197,12 @@ def mpjpe_mm(a, b, device="cpu") -> float:
     return float(1000.0 * per_frame.mean())
 
 
-def motion_metrics(motion, shapes: BodyShapes | None = None, device="cpu") -> dict:
-    """:func:`clip_metrics` of a ``morph_warp.motion.Motion``, its bodies posed by ``pose_bodies``."""
+def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None) -> dict:
+    """:func:`clip_metrics` of a ``morph_warp.motion.Motion``.
+
+    The humanoid's bodies are posed by ``morph_warp.motion.kinematics.pose_bodies(motion)``; the
+    default shapes are ``smpl_body_shapes(motion.skeleton)``.
+    """
+    if shapes is None:
+        shapes = smpl_body_shapes(motion.skeleton)
     return clip_metrics(motion.joints, pose_bodies(motion), motion.fps, shapes, device)

@@ -1,0 +1,99 @@
+"""Reference motions prepared for imitation: resampled to the control rate, retargeted, differentiated.
+
+numpy only; ``sim.motion_library`` uploads the result to a Warp device.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from morph_warp.motion import quat
+from morph_warp.motion.kinematics import forward_kinematics, inverse_kinematics
+from morph_warp.motion.motion import Motion
+from morph_warp.motion.resample import resample
+from morph_warp.sim.joint_coords import local_rotations_to_joint_q
+
+
+@dataclass
+class ReferenceClips:
+    """All clips concatenated along frames (F = sum of clip lengths), at ``fps``.
+
+    Attributes:
+        body_pos: (F, 24, 3) float32 body origin positions (FK of the retargeted skeleton), world Z-up m.
+        body_rot: (F, 24, 4) float32 body orientations (x, y, z, w), world.
+        body_vel: (F, 24, 3) float32 body origin linear velocities, m/s (central differences).
+        body_angvel: (F, 24, 3) float32 body angular velocities, rad/s, world frame.
+        joint_q: (F, 76) float32 Newton joint coordinates (free root 7 + 69 hinge angles, radians).
+        joint_qd: (F, 75) float32 joint velocities: root origin linear velocity (m/s, world; Newton wants the COM velocity, the env converts), root angular velocity (rad/s, world), 69 hinge rates (rad/s).
+        clip_start: (C,) int32 first frame of each clip in the concatenation.
+        clip_length: (C,) int32 frames of each clip (>= 2).
+        fps: control rate (Hz).
+        names: clip names.
+    """
+
+    body_pos: np.ndarray
+    body_rot: np.ndarray
+    body_vel: np.ndarray
+    body_angvel: np.ndarray
+    joint_q: np.ndarray
+    joint_qd: np.ndarray
+    clip_start: np.ndarray
+    clip_length: np.ndarray
+    fps: float
+    names: tuple
+
+    @property
+    def clip_count(self) -> int:
+        return int(self.clip_start.shape[0])
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.body_pos.shape[0])
+
+
+def _angular_velocity(rot: np.ndarray, fps: float) -> np.ndarray:
+    """World angular velocity (T, J, 3) from orientations (T, J, 4) by central differences."""
+    if rot.shape[0] < 2:
+        return np.zeros(rot.shape[:-1] + (3,))
+    nxt = np.concatenate([rot[1:], rot[-1:]], 0)
+    prv = np.concatenate([rot[:1], rot[:-1]], 0)
+    steps = np.full((rot.shape[0], 1, 1), 2.0)
+    steps[0] = steps[-1] = 1.0
+    return quat.to_axis_angle(quat.multiply(nxt, quat.conjugate(prv))) * fps / steps
+
+
+def _derivative(x: np.ndarray, fps: float) -> np.ndarray:
+    return np.gradient(x, axis=0) * fps if x.shape[0] > 1 else np.zeros_like(x)
+
+
+def prepare_clip(motion: Motion, fps: float) -> dict:
+    """Arrays of one clip at ``fps`` (see ``ReferenceClips`` for their meaning)."""
+    m = resample(motion, fps) if abs(motion.fps - fps) > 1e-6 else motion
+    if m.rotations is None:
+        ik = inverse_kinematics(m.joints, m.skeleton)
+        rotations, root = ik.rotations.astype(np.float64), ik.root_translation.astype(np.float64)
+    else:
+        rotations, root = m.rotations.astype(np.float64), m.root_translation.astype(np.float64)
+    g, p = forward_kinematics(rotations, root, m.skeleton)
+    # unwrap hinge angles over time so finite differences give rates, not 2 pi jumps
+    jq = local_rotations_to_joint_q(rotations, root)
+    jq[:, 7:] = np.unwrap(jq[:, 7:], axis=0)
+    omega = _angular_velocity(g, fps)
+    jqd = np.concatenate([_derivative(p[:, 0], fps), omega[:, 0], _derivative(jq[:, 7:], fps)], -1)
+    return dict(body_pos=p, body_rot=g, body_vel=_derivative(p, fps), body_angvel=omega, joint_q=jq, joint_qd=jqd)
+
+
+def build_reference(motions: list[Motion], fps: float = 30.0) -> ReferenceClips:
+    """Concatenate clips at the control rate. Clips shorter than 2 frames at ``fps`` are refused."""
+    parts = []
+    for m in motions:
+        part = prepare_clip(m, fps)
+        if part["body_pos"].shape[0] < 2:
+            raise ValueError(f"clip {m.name!r} is shorter than 2 frames at {fps} fps")
+        parts.append(part)
+    lengths = np.array([p["body_pos"].shape[0] for p in parts], dtype=np.int32)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)
+    cat = {k: np.concatenate([p[k] for p in parts], 0).astype(np.float32) for k in parts[0]}
+    return ReferenceClips(**cat, clip_start=starts, clip_length=lengths, fps=float(fps), names=tuple(m.name for m in motions))
