@@ -42,16 +42,15 @@ def test_linear_motion_and_uniform_rotation_resample_exactly():
     fps_in, frames = 10.0, 11
     time_in = np.arange(frames) / fps_in
     rate = 1.2  # rad/s
-    rot = quat.from_axis_angle(np.broadcast_to((rate * time_in)[:, None, None] * np.array([0.0, 0.0, 1.0]), (frames, 24, 3)))
+    z_axis = np.array([0.0, 0.0, 1.0])
+    rot = quat.from_axis_angle(np.broadcast_to((rate * time_in)[:, None, None] * z_axis, (frames, 24, 3)))
     root = np.stack([0.5 * time_in, np.zeros(frames), np.full(frames, 0.9)], axis=-1)
     _, pos = forward_kinematics(rot, root)
     m = Motion(joints=pos, fps=fps_in, rotations=rot, root_translation=root)
     out = resample(m, 30.0)
     assert out.frame_count == 33
     time_out = np.minimum(np.arange(out.frame_count) / 30.0, time_in[-1])
-    want_rot = quat.from_axis_angle(
-        np.broadcast_to((rate * time_out)[:, None, None] * np.array([0.0, 0.0, 1.0]), (out.frame_count, 24, 3))
-    )
+    want_rot = quat.from_axis_angle(np.broadcast_to((rate * time_out)[:, None, None] * z_axis, (33, 24, 3)))
     assert np.max(quat.angle_between(out.rotations, want_rot)) < 1e-3
     np.testing.assert_allclose(out.root_translation[:, 0], 0.5 * time_out, atol=1e-6)
     assert out.rotations.shape == (33, 24, 4) and out.root_translation.shape == (33, 3)
@@ -64,14 +63,17 @@ def test_same_fps_is_a_copy():
     assert out.joints is not m.joints
 
 
-@pytest.mark.parametrize("frames,fps_in,fps_out", [(196, 20, 30), (60, 30, 20), (7, 20, 60), (1, 20, 30), (10, 120, 30)])
+@pytest.mark.parametrize(
+    "frames,fps_in,fps_out", [(196, 20, 30), (60, 30, 20), (7, 20, 60), (1, 20, 30), (10, 120, 30)]
+)
 def test_sample_points_keep_duration(frames, fps_in, fps_out):
     lo, hi, w = sample_points(frames, fps_in, fps_out)
     count = lo.shape[0]
     assert abs(count / fps_out - frames / fps_in) <= 0.5 / fps_out + 1e-12
     assert np.all((0 <= lo) & (lo <= hi) & (hi < frames))
     assert np.all((0.0 <= w) & (w < 1.0))
-    np.testing.assert_allclose(np.minimum(lo + w, frames - 1), np.minimum(np.arange(count) * fps_in / fps_out, frames - 1))
+    want = np.minimum(np.arange(count) * fps_in / fps_out, frames - 1)
+    np.testing.assert_allclose(np.minimum(lo + w, frames - 1), want)
 
 
 def test_bad_rates_are_refused():

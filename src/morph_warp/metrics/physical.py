@@ -43,7 +43,7 @@ from morph_warp.kernels.mpjpe import mpjpe_per_frame
 from morph_warp.kernels.shape_height import shape_height
 from morph_warp.kernels.skate import CONTACT_EPS_M, skate_per_transition
 from morph_warp.motion.body_shapes import BodyShapes, smpl_body_shapes
-from morph_warp.motion.kinematics import pose_bodies
+from morph_warp.motion.kinematics import forward_kinematics, inverse_kinematics, pose_bodies
 from morph_warp.motion.skeleton import (
     HUMANML3D_JOINT_COUNT,
     LEFT_ANKLE,
@@ -201,8 +201,19 @@ def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None) -> di
     """:func:`clip_metrics` of a ``morph_warp.motion.Motion``.
 
     The humanoid's bodies are posed by ``morph_warp.motion.kinematics.pose_bodies(motion)``; the
-    default shapes are ``smpl_body_shapes(motion.skeleton)``.
+    default shapes are ``smpl_body_shapes(motion.skeleton)``. Adds ``ik_residual_mm``: the mean
+    distance (mm) between the motion's joints and the SMPL skeleton posed by its rotations (or, for
+    joint-only motion, retargeted to its joints by inverse kinematics).
     """
     if shapes is None:
         shapes = smpl_body_shapes(motion.skeleton)
-    return clip_metrics(motion.joints, pose_bodies(motion), motion.fps, shapes, device)
+    if motion.rotations is None:
+        ik = inverse_kinematics(motion.joints, motion.skeleton)
+        bodies, residual = pose_bodies(motion, ik), ik.residual_m
+    else:
+        bodies = pose_bodies(motion)
+        _, fk = forward_kinematics(motion.rotations, motion.root_translation, motion.skeleton)
+        residual = np.linalg.norm(fk[:, : motion.joint_count] - motion.joints, axis=-1)
+    out = clip_metrics(motion.joints, bodies, motion.fps, shapes, device)
+    out["ik_residual_mm"] = float(np.mean(residual) * 1000.0)
+    return out

@@ -54,7 +54,7 @@ class IKResult:
 
     Attributes:
         rotations: (T, 24, 4) float32 local rotations (x, y, z, w) on the skeleton.
-        root_translation: (T, 3) float32 root (pelvis) position, Z-up metres (the input's root).
+        root_translation: (T, 3) float32 root (pelvis) position, Z-up metres.
         global_rotations: (T, 24, 4) float32 global joint rotations.
         residual_m: (T, J) float32 distance between the input joints and FK of the result, metres
             (non-zero where the input's bone lengths differ from the skeleton's).
@@ -79,18 +79,21 @@ def _kabsch(rest: np.ndarray, observed: np.ndarray) -> np.ndarray:
     return quat.from_matrix(r)
 
 
-def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None) -> IKResult:
+def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None, fit_root: bool = True) -> IKResult:
     """Local rotations of ``skeleton`` that best reproduce the given joint positions.
 
     Each joint's global rotation aligns its rest bones to the observed bones: a shortest-arc turn from
     the parent's orientation for a joint with one child, a Kabsch fit for a joint with several
     (pelvis, spine3), and the parent's orientation for a leaf. Joints beyond J (the hands when J = 22)
-    follow their parents. The root keeps the input's position exactly; other joints reproduce the
-    input exactly when its bone lengths equal the skeleton's.
+    follow their parents. All joints reproduce the input exactly when its bone lengths equal the
+    skeleton's. Generated data drift from them; then, with ``fit_root``, the root translation is the
+    one that minimises the mean squared joint error per frame (so a pelvis placed too low by the
+    generator does not push the feet into the floor); without it the root keeps the input's position.
 
     Args:
         joints: (T, J, 3) world joint positions, Z-up metres, SMPL order, J in {22, 24}.
         skeleton: the 24-joint target skeleton (default: SMPL neutral).
+        fit_root: fit the root translation (True) or keep the input's (False).
 
     Returns:
         IKResult with (T, 24, 4) rotations and the (T, J) residual.
@@ -121,6 +124,11 @@ def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None) -> 
     local = quat.normalize(local)
     root = joints[:, 0]
     _, fk_pos = forward_kinematics(local, root, sk)
+    if fit_root:
+        # the translation that minimises the mean squared joint error for these rotations
+        shift = np.mean(joints - fk_pos[:, :j_count], axis=1)
+        root = root + shift
+        fk_pos = fk_pos + shift[:, None]
     residual = np.linalg.norm(fk_pos[:, :j_count] - joints, axis=-1)
     return IKResult(
         rotations=local.astype(np.float32),
@@ -130,7 +138,7 @@ def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None) -> 
     )
 
 
-def pose_bodies(motion) -> np.ndarray:
+def pose_bodies(motion, ik: IKResult | None = None) -> np.ndarray:
     """World transforms of the humanoid's 24 bodies posed by a motion.
 
     Body origins are the motion's joint positions (exactly, for the joints it has); the hands of a
@@ -139,6 +147,7 @@ def pose_bodies(motion) -> np.ndarray:
 
     Args:
         motion: a ``morph_warp.motion.Motion``.
+        ik: ``inverse_kinematics(motion.joints)`` when the caller already has it.
 
     Returns:
         (T, 24, 7) float64 transforms (px, py, pz, qx, qy, qz, qw), world Z-up metres.
@@ -147,7 +156,7 @@ def pose_bodies(motion) -> np.ndarray:
     if motion.rotations is not None:
         g, p = forward_kinematics(motion.rotations, motion.root_translation, sk)
     else:
-        ik = inverse_kinematics(motion.joints, sk)
+        ik = ik or inverse_kinematics(motion.joints, sk)
         g = ik.global_rotations.astype(np.float64)
         p = np.empty((motion.frame_count, sk.joint_count, 3))
         p[:, : motion.joint_count] = motion.joints

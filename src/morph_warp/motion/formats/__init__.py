@@ -51,7 +51,9 @@ class FormatSpec:
 FORMATS: dict[str, FormatSpec] = {
     spec.name: spec
     for spec in (
-        FormatSpec("humanml3d", (".npy",), "HumanML3D/MoMask joints (T, 22, 3), Y-up, 20 fps", humanml3d.read, humanml3d.write),
+        FormatSpec(
+            "humanml3d", (".npy",), "HumanML3D/MoMask joints (T, 22, 3), Y-up, 20 fps", humanml3d.read, humanml3d.write
+        ),
         FormatSpec("features263", (".npy",), "HumanML3D 263-d features (T, 263), 20 fps", features263.read),
         FormatSpec("mdm", (".npy",), "MDM results.npy (pickled dict, read with an allow-list)", mdm.read),
         FormatSpec("amass", (".npz",), "AMASS-style SMPL parameters (poses, trans, mocap_framerate)", amass.read),
@@ -191,7 +193,8 @@ def write_motions(path, motions, format: str | None = None, **options) -> Path:
     if format is None:
         name = _WRITE_DEFAULTS.get(Path(path).suffix.lower())
         if name is None:
-            raise InputError(path, f"cannot tell the format from the extension; use one of {', '.join(_WRITE_DEFAULTS)}")
+            known = ", ".join(_WRITE_DEFAULTS)
+            raise InputError(path, f"cannot tell the format from the extension; use one of {known}")
     else:
         name = format
     spec = _check_format_name(path, name)

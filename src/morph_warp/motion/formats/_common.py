@@ -5,12 +5,11 @@ Every problem with a user's file becomes ``morph_warp.errors.InputError(path, "o
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from morph_warp.atomic import atomic_path
 from morph_warp.errors import InputError
 from morph_warp.motion.motion import Motion
 
@@ -89,26 +88,16 @@ def load_numeric_npy(path) -> np.ndarray:
 
 
 def atomic_write(path, write) -> Path:
-    """Write a file atomically: ``write(fileobj)`` fills a temporary file in the same directory,
-    which then replaces ``path`` (``os.replace``), so readers never see a half-written file.
+    """Write a file atomically: ``write(fileobj)`` fills a temporary file in the same directory
+    (created if missing), which then replaces ``path`` (``os.replace``, via
+    ``morph_warp.atomic.atomic_path``), so readers never see a half-written file.
 
     Returns the final path.
     """
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(path, f"directory {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as fh:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
             write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

@@ -113,7 +113,9 @@ def read(path, fps: float | None = None) -> list[Motion]:
         raise InputError(path, f"not a {FORMAT_TAG} file")
     version = _int(path, arrays, "version")
     if version != VERSION:
-        raise InputError(path, f"{FORMAT_TAG} version {version} is not supported (this morph-warp reads version {VERSION})")
+        raise InputError(
+            path, f"{FORMAT_TAG} version {version} is not supported (this morph-warp reads version {VERSION})"
+        )
     count = _int(path, arrays, "clip_count")
     if count < 1:
         raise InputError(path, "file holds no clips")

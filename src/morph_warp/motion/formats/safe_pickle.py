@@ -45,7 +45,8 @@ class RestrictedUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str):
         if (module, name) not in ALLOWED_GLOBALS:
             raise UnsafePickleError(
-                f"refusing to unpickle {module}.{name}: only numpy arrays, dicts, lists, strings and numbers are allowed"
+                f"refusing to unpickle {module}.{name}: "
+                "only numpy arrays, dicts, lists, strings and numbers are allowed"
             )
         if module == "numpy":
             return getattr(np, name)

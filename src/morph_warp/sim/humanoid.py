@@ -1,0 +1,301 @@
+"""The SMPL humanoid in Newton: add it to a ModelBuilder, and build replicated worlds with SolverMuJoCo.
+
+Body order. ``ModelBuilder.add_mjcf`` adds bodies in the file's depth-first nesting order
+(pelvis, left_hip, left_knee, left_ankle, left_foot, right_hip, ...), which is not SMPL's joint
+order (pelvis, left_hip, right_hip, spine1, left_knee, ...). So :func:`add_smpl_humanoid` reads
+the bundled ``assets/smpl_humanoid.xml`` with :func:`~morph_warp.sim.humanoid_asset.parse_humanoid_mjcf`
+and adds links, joints and shapes through the builder API in SMPL order: body ``j``, joint ``j`` and
+shape ``j`` of the humanoid are SMPL joint ``j``, so ``state.body_q`` viewed as (N, 24, 7) is in
+SMPL order in every world, and every body's label is its SMPL joint name. (Newton allows any
+parent-before-child order; SolverMuJoCo sorts bodies into MuJoCo's tree order internally and maps
+them back.) The test suite checks that this matches ``add_mjcf`` of the same file body by body.
+
+Joints: a FREE root on the pelvis, then one D6 joint with three angular axes per other body, in the
+body's hinge order (:data:`~morph_warp.sim.humanoid_asset.HINGE_ORDER`), with the file's limits and
+armature. Every hinge DoF gets a position drive (``JointTargetMode.POSITION``, ``target_ke/kd`` from
+:mod:`morph_warp.sim.pd_gains`) that SolverMuJoCo turns into one MuJoCo actuator per DoF when it is
+constructed; set different gains before building the solver, or call
+``solver.notify_model_changed(newton.ModelFlags.JOINT_DOF_FORCE_PROPERTIES)`` after changing
+``model.joint_target_ke/kd``. Targets go in ``control.joint_target_q`` in the ``joint_q`` layout of
+:mod:`morph_warp.sim.joint_coords` (free root 7 coordinates — not driven — then 69 hinge angles).
+
+Shapes never collide with each other (every pair of humanoid shapes is filtered), only with other
+things in the world such as the ground plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import newton
+import numpy as np
+import warp as wp
+
+from morph_warp.motion.body_shapes import BOX, CAPSULE, SPHERE
+from morph_warp.sim import joint_coords
+from morph_warp.sim.humanoid_asset import AXIS_NAMES, HumanoidSpec, parse_humanoid_mjcf
+from morph_warp.sim.pd_gains import pd_gains
+
+HUMANOID_ASSET = "smpl_humanoid.xml"
+
+
+@dataclass(frozen=True)
+class HumanoidLayout:
+    """Where one humanoid lives in a Newton model and what its joints are.
+
+    Index ranges are those of the builder the humanoid was added to (for a template added to an
+    empty builder and replicated, world ``w`` uses ``w * count + start`` with the counts below).
+
+    Attributes:
+        body_names: the 24 body labels, SMPL joint order.
+        body_start, joint_start, shape_start: first body / joint / shape index of the humanoid.
+        coord_start, dof_start: first ``joint_q`` / ``joint_qd`` index of the humanoid.
+        body_count: 24. joint_coord_count: 76. joint_dof_count: 75. shape_count: shapes added.
+        hinge_coord_start: 7, offset of the first hinge angle within the humanoid's ``joint_q``.
+        hinge_dof_start: 6, offset of the first hinge rate within the humanoid's ``joint_qd``.
+        hinge_axes: (24, 3) int64 hinge order of each body (row 0, the root, is -1).
+        hinge_body: (69,) int64 body (SMPL joint) of each hinge, in ``joint_q`` order.
+        hinge_axis: (69,) int64 axis of each hinge (0 = x, 1 = y, 2 = z in the body frame).
+        hinge_names: the 69 hinge names ``<body>_<axis>``.
+        hinge_lower, hinge_upper: (69,) float64 joint limits, radians.
+        dof_kp, dof_kd: (75,) float64 drive gains per DoF (N m/rad, N m s/rad; 0 for the root).
+        rest_joint_q: (76,) float64 the rest pose standing on z = 0 (root at the file's position).
+        total_mass_kg: the humanoid's mass from the file's geoms, kg.
+    """
+
+    body_names: tuple
+    body_start: int
+    joint_start: int
+    shape_start: int
+    coord_start: int
+    dof_start: int
+    body_count: int
+    joint_coord_count: int
+    joint_dof_count: int
+    shape_count: int
+    hinge_coord_start: int
+    hinge_dof_start: int
+    hinge_axes: np.ndarray
+    hinge_body: np.ndarray
+    hinge_axis: np.ndarray
+    hinge_names: tuple
+    hinge_lower: np.ndarray
+    hinge_upper: np.ndarray
+    dof_kp: np.ndarray
+    dof_kd: np.ndarray
+    rest_joint_q: np.ndarray
+    total_mass_kg: float
+
+
+def load_humanoid_spec(path: str | Path | None = None) -> HumanoidSpec:
+    """The humanoid description from an MJCF file (default: the bundled ``assets/smpl_humanoid.xml``)."""
+    if path is None:
+        from morph_warp.assets import asset_path
+
+        path = asset_path(HUMANOID_ASSET)
+    return parse_humanoid_mjcf(Path(path).read_text())
+
+
+def _shape_cfg(builder: newton.ModelBuilder, density: float, friction: np.ndarray) -> newton.ModelBuilder.ShapeConfig:
+    cfg = builder.default_shape_cfg.copy()
+    cfg.density = float(density)
+    cfg.mu = float(friction[0])
+    cfg.mu_torsional = float(friction[1])
+    cfg.mu_rolling = float(friction[2])
+    return cfg
+
+
+def add_smpl_humanoid(
+    builder: newton.ModelBuilder,
+    *,
+    gains: str = "morph",
+    xform: wp.transform | None = None,
+    spec: HumanoidSpec | None = None,
+) -> HumanoidLayout:
+    """Add the SMPL humanoid to ``builder`` in SMPL body order, with PD drives on every hinge.
+
+    Args:
+        builder: a Z-up ``newton.ModelBuilder``.
+        gains: PD gain table, ``"morph"`` or ``"phc"`` (see :mod:`morph_warp.sim.pd_gains`).
+        xform: transform applied to the standing rest pose (world frame); default identity, which
+            puts the soles on z = 0.
+        spec: humanoid description (default: :func:`load_humanoid_spec` of the bundled file).
+
+    Returns:
+        The :class:`HumanoidLayout` of the added humanoid.
+    """
+    spec = spec if spec is not None else load_humanoid_spec()
+    kp, kd = pd_gains(gains)
+    n = spec.body_count
+    base = wp.transform_identity() if xform is None else wp.transform(*xform)
+    body_start, joint_start, shape_start = builder.body_count, builder.joint_count, builder.shape_count
+    coord_start, dof_start = builder.joint_coord_count, builder.joint_dof_count
+
+    # rest-pose body positions relative to the root, world-aligned frames
+    rel = np.zeros((n, 3))
+    for j in range(1, n):
+        rel[j] = rel[spec.parents[j]] + spec.body_pos[j]
+    root = wp.transform(wp.vec3(*spec.body_pos[0]), wp.quat_identity())
+    root = base * root
+
+    bodies, joints = [], []
+    unit = (wp.vec3(1.0, 0.0, 0.0), wp.vec3(0.0, 1.0, 0.0), wp.vec3(0.0, 0.0, 1.0))
+    for j in range(n):
+        name = spec.names[j]
+        xf = root * wp.transform(wp.vec3(*rel[j]), wp.quat_identity())
+        b = builder.add_link(xform=xf, label=name)
+        bodies.append(b)
+        parent = int(spec.parents[j])
+        if parent < 0:
+            joints.append(builder.add_joint_free(b, label=f"{name}_root"))
+        else:
+            axes = [
+                newton.ModelBuilder.JointDofConfig(
+                    axis=unit[int(spec.hinge_axes[j, k])],
+                    limit_lower=float(spec.hinge_limits[j, k, 0]),
+                    limit_upper=float(spec.hinge_limits[j, k, 1]),
+                    armature=float(spec.armature[j, k]),
+                    target_ke=float(kp[j]),
+                    target_kd=float(kd[j]),
+                    actuator_mode=newton.JointTargetMode.POSITION,
+                )
+                for k in range(3)
+            ]
+            joints.append(
+                builder.add_joint_d6(
+                    bodies[parent],
+                    b,
+                    angular_axes=axes,
+                    parent_xform=wp.transform(wp.vec3(*spec.body_pos[j]), wp.quat_identity()),
+                    child_xform=wp.transform_identity(),
+                    label=name,
+                )
+            )
+        shapes = spec.shapes
+        for s in np.nonzero(shapes.body == j)[0]:
+            x, y, z, w = shapes.quat[s]
+            shape_xf = wp.transform(wp.vec3(*shapes.pos[s]), wp.quat(x, y, z, w))
+            cfg = _shape_cfg(builder, spec.density[s], spec.friction[s])
+            size = shapes.size[s]
+            kind = int(shapes.kind[s])
+            label = f"{name}/{shapes.names[s]}"
+            if kind == SPHERE:
+                builder.add_shape_sphere(b, xform=shape_xf, radius=float(size[0]), cfg=cfg, label=label)
+            elif kind == CAPSULE:
+                builder.add_shape_capsule(
+                    b, xform=shape_xf, radius=float(size[0]), half_height=float(size[1]), cfg=cfg, label=label
+                )
+            elif kind == BOX:
+                builder.add_shape_box(
+                    b, xform=shape_xf, hx=float(size[0]), hy=float(size[1]), hz=float(size[2]), cfg=cfg, label=label
+                )
+            else:
+                raise ValueError(f"shape {shapes.names[s]!r} has unknown kind {kind}")
+    builder.add_articulation(joints, label="smpl_humanoid")
+
+    shape_end = builder.shape_count
+    for a in range(shape_start, shape_end):
+        for c in range(a + 1, shape_end):
+            builder.add_shape_collision_filter_pair(a, c)
+
+    hinge_body = np.repeat(np.arange(1, n), 3)
+    hinge_axis = spec.hinge_axes[1:].reshape(-1)
+    rest_q = np.zeros(joint_coords.JOINT_COORD_COUNT)
+    rest_q[:3] = np.asarray(root.p)
+    rest_q[3:7] = np.asarray(root.q)
+    layout = HumanoidLayout(
+        body_names=tuple(spec.names),
+        body_start=body_start,
+        joint_start=joint_start,
+        shape_start=shape_start,
+        coord_start=coord_start,
+        dof_start=dof_start,
+        body_count=n,
+        joint_coord_count=builder.joint_coord_count - coord_start,
+        joint_dof_count=builder.joint_dof_count - dof_start,
+        shape_count=shape_end - shape_start,
+        hinge_coord_start=joint_coords.ROOT_COORD_COUNT,
+        hinge_dof_start=joint_coords.ROOT_DOF_COUNT,
+        hinge_axes=spec.hinge_axes.copy(),
+        hinge_body=hinge_body,
+        hinge_axis=hinge_axis,
+        hinge_names=tuple(f"{spec.names[b]}_{AXIS_NAMES[a]}" for b, a in zip(hinge_body, hinge_axis)),
+        hinge_lower=spec.hinge_limits[1:, :, 0].reshape(-1).copy(),
+        hinge_upper=spec.hinge_limits[1:, :, 1].reshape(-1).copy(),
+        dof_kp=np.concatenate([np.zeros(joint_coords.ROOT_DOF_COUNT), np.repeat(kp[1:], 3)]),
+        dof_kd=np.concatenate([np.zeros(joint_coords.ROOT_DOF_COUNT), np.repeat(kd[1:], 3)]),
+        rest_joint_q=rest_q,
+        total_mass_kg=spec.total_mass_kg,
+    )
+    if layout.joint_coord_count != joint_coords.JOINT_COORD_COUNT or layout.joint_dof_count != joint_coords.JOINT_DOF_COUNT:
+        raise RuntimeError(
+            f"unexpected humanoid layout: {layout.joint_coord_count} coordinates, {layout.joint_dof_count} DoFs"
+        )
+    return layout
+
+
+@dataclass
+class HumanoidWorlds:
+    """N replicated humanoid worlds on a ground plane, with their solver and double-buffered state.
+
+    Attributes:
+        model: the finalized ``newton.Model`` (world ``w`` holds bodies ``w*24 .. w*24+23``, SMPL order).
+        solver: the ``newton.solvers.SolverMuJoCo`` built on it.
+        layout: the humanoid's layout within one world (see :class:`HumanoidLayout`).
+        world_count: N.
+        state_0, state_1: two ``newton.State`` buffers (state_0 holds the rest pose after FK).
+        control: a ``newton.Control`` whose ``joint_target_q`` holds the rest pose.
+    """
+
+    model: newton.Model
+    solver: object
+    layout: HumanoidLayout
+    world_count: int
+    state_0: newton.State
+    state_1: newton.State
+    control: newton.Control
+
+    def step(self, dt: float, substeps: int = 1) -> None:
+        """Advance all worlds by ``substeps`` solver steps of ``dt`` seconds each (state_0 holds the result)."""
+        for _ in range(substeps):
+            self.state_0.clear_forces()
+            self.solver.step(self.state_0, self.state_1, self.control, None, dt)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+
+
+def build_humanoid_worlds(
+    world_count: int,
+    *,
+    device=None,
+    gains: str = "morph",
+    spec: HumanoidSpec | None = None,
+    solver_options: dict | None = None,
+) -> HumanoidWorlds:
+    """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
+
+    Each world starts in the rest pose standing on z = 0 with PD targets at the rest pose. Works on
+    CPU and CUDA devices (``device=None``: Warp's default device).
+
+    Args:
+        world_count: number of worlds N >= 1.
+        device: Warp device for the model and solver.
+        gains: PD gain table (``"morph"`` or ``"phc"``).
+        spec: humanoid description (default: the bundled file).
+        solver_options: extra keyword arguments for ``newton.solvers.SolverMuJoCo``.
+    """
+    if world_count < 1:
+        raise ValueError(f"world_count must be >= 1, got {world_count}")
+    template = newton.ModelBuilder()
+    layout = add_smpl_humanoid(template, gains=gains, spec=spec)
+    scene = newton.ModelBuilder()
+    scene.replicate(template, copy_count=world_count)
+    scene.add_ground_plane()
+    model = scene.finalize(device=device)
+    solver = newton.solvers.SolverMuJoCo(model, **(solver_options or {}))
+    state_0, state_1 = model.state(), model.state()
+    control = model.control()
+    rest = np.tile(layout.rest_joint_q.astype(np.float32), world_count)
+    control.joint_target_q.assign(rest)
+    newton.eval_fk(model, model.joint_q, model.joint_qd, state_0)
+    return HumanoidWorlds(model, solver, layout, world_count, state_0, state_1, control)
