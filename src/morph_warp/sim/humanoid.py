@@ -25,6 +25,7 @@ things in the world such as the ground plane.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -228,7 +229,8 @@ def add_smpl_humanoid(
         rest_joint_q=rest_q,
         total_mass_kg=spec.total_mass_kg,
     )
-    if layout.joint_coord_count != joint_coords.JOINT_COORD_COUNT or layout.joint_dof_count != joint_coords.JOINT_DOF_COUNT:
+    counts = (layout.joint_coord_count, layout.joint_dof_count)
+    if counts != (joint_coords.JOINT_COORD_COUNT, joint_coords.JOINT_DOF_COUNT):
         raise RuntimeError(
             f"unexpected humanoid layout: {layout.joint_coord_count} coordinates, {layout.joint_dof_count} DoFs"
         )
@@ -292,7 +294,12 @@ def build_humanoid_worlds(
     scene.replicate(template, copy_count=world_count)
     scene.add_ground_plane()
     model = scene.finalize(device=device)
-    solver = newton.solvers.SolverMuJoCo(model, **(solver_options or {}))
+    with warnings.catch_warnings():
+        # Our SMPL body order is not depth first, which SolverMuJoCo flags as a possible source of
+        # diverging kinematics; it maps bodies and DoFs correctly (tests/test_humanoid.py checks the
+        # solver against eval_fk and against add_mjcf's depth-first model of the same file).
+        warnings.filterwarnings("ignore", message="Joint order is not in depth-first topological order")
+        solver = newton.solvers.SolverMuJoCo(model, **(solver_options or {}))
     state_0, state_1 = model.state(), model.state()
     control = model.control()
     rest = np.tile(layout.rest_joint_q.astype(np.float32), world_count)

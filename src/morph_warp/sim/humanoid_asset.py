@@ -353,9 +353,10 @@ def parse_humanoid_mjcf(xml: str) -> HumanoidSpec:
 
     visit(tops[0], -1)
     # the file nests bodies depth first; restore SMPL order (parents precede children there too)
-    order = [names.index(n) for n in smpl_skeleton().names] if sorted(names) == sorted(smpl_skeleton().names) else None
-    if order is None:
+    smpl_names = smpl_skeleton().names
+    if sorted(names) != sorted(smpl_names):
         raise ValueError(f"the bodies must be the 24 SMPL joints, got {names}")
+    order = [names.index(n) for n in smpl_names]
     new_index = {old: new for new, old in enumerate(order)}
     shape_order = sorted(range(len(g_body)), key=lambda s: (new_index[g_body[s]], s))
     shapes = BodyShapes(

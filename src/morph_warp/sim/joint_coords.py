@@ -4,7 +4,10 @@ Layout of one world's ``joint_q`` (76 floats): the free root joint's 7 coordinat
 ``(px, py, pz, qx, qy, qz, qw)`` — the pelvis body's world position (metres, Z-up) and world
 orientation — then 3 hinge angles (radians) for each of bodies 1..23 in SMPL joint order, in that
 body's hinge order ``hinge_axes[j]`` (see :data:`morph_warp.sim.humanoid_asset.HINGE_ORDER`).
-``joint_qd`` (75 floats) is the free joint's 6 velocities followed by the 69 hinge rates.
+``joint_qd`` (75 floats) is the free joint's 6 velocities — the linear velocity of the pelvis's centre
+of mass and its angular velocity, both in the world frame (Newton's convention); the pelvis's only
+shape is a sphere centred on its joint, so that centre of mass is the pelvis origin — followed by the
+69 hinge rates (rad/s).
 
 Hinges of one body compose intrinsically, each about its axis in the frame rotated by the ones
 before it: with hinge order (i, j, k) and angles (a, b, c) the body's rotation relative to its parent

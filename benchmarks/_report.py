@@ -1,0 +1,90 @@
+"""Shared helpers of the benchmark scripts: where and with what a benchmark ran, a JSON record of it in
+``benchmarks/results/<name>.json``, and a plain-text table for the terminal."""
+
+from __future__ import annotations
+
+import json
+import platform
+import shlex
+import subprocess
+import sys
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+PACKAGES = ("warp-lang", "newton", "torch", "numpy")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    return out.stdout.strip() or None
+
+
+def card_name(device: str) -> str:
+    """The accelerator a torch device string names: ``torch.cuda.get_device_name`` for "cuda[:i]", else "cpu"."""
+    if device.startswith("cuda"):
+        import torch
+
+        return torch.cuda.get_device_name(torch.device(device))
+    return "cpu"
+
+
+def environment(device: str) -> dict:
+    """Card, CPU, package versions, Python, command line, UTC date and git commit of this run."""
+    return {
+        "card": card_name(device),
+        "cpu": _cpu_model(),
+        "versions": {name: _version(name) for name in PACKAGES},
+        "python": platform.python_version(),
+        "command": shlex.join(["python", *sys.argv]),
+        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "git_commit": _git_commit(),
+    }
+
+
+def write_result(name: str, payload: dict, directory: Path = RESULTS) -> Path:
+    """Write ``payload`` as indented JSON to ``<directory>/<name>.json``; returns the path."""
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{name}.json"
+    path.write_text(json.dumps(payload, indent=2) + "\n")
+    return path
+
+
+def format_table(header: list[str], rows: list[list]) -> str:
+    """Columns right-aligned to their widest cell; floats with 3 significant decimals."""
+    def cell(x):
+        return f"{x:.3f}" if isinstance(x, float) else str(x)
+
+    cells = [[cell(x) for x in row] for row in [header, *rows]]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def print_table(header: list[str], rows: list[list]) -> None:
+    print(format_table(header, rows))

@@ -1,0 +1,156 @@
+"""Per-world environment bookkeeping kernels: actions to PD targets, frame advance, reward sum, resets.
+
+Joint layout per world (see ``morph_warp.sim.joint_coords``): ``joint_q`` has ``coords`` values
+(free root 7, then H hinge angles in radians), ``joint_qd`` has ``dofs`` values (root 6, then H
+hinge rates). Reference joint coordinates ``ref_q`` (F*coords) and velocities ``ref_qd`` (F*dofs)
+hold one row per library frame; ``ref_qd``'s root linear part is the pelvis origin velocity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+ACTION_ABSOLUTE, ACTION_RESIDUAL = 0, 1
+
+
+@wp.kernel
+def apply_actions_kernel(
+    actions: wp.array2d[float],
+    ref_q: wp.array[float],
+    frame: wp.array[wp.int32],
+    clip_last: wp.array[wp.int32],
+    lower: wp.array[float],
+    upper: wp.array[float],
+    coords: int,
+    hinge_start: int,
+    mode: int,
+    scale: float,
+    # outputs
+    target: wp.array[float],
+):
+    """PD targets of hinge h of world w. Absolute (the paper's): the action in [-1, 1] spans the
+    joint range, mid + half_range * a. Residual: reference angle at the next frame + scale * a.
+    Both are clamped to the joint limits."""
+    w, h = wp.tid()
+    a = actions[w, h]
+    lo = lower[h]
+    hi = upper[h]
+    t = float(0.0)
+    if mode == 0:
+        t = 0.5 * (lo + hi) + 0.5 * (hi - lo) * a
+    else:
+        f = wp.min(frame[w] + 1, clip_last[w])
+        t = ref_q[f * coords + hinge_start + h] + scale * a
+    target[w * coords + hinge_start + h] = wp.clamp(t, lo, hi)
+
+
+@wp.kernel
+def advance_frame_kernel(
+    # outputs
+    frame: wp.array[wp.int32],
+):
+    w = wp.tid()
+    frame[w] = frame[w] + 1
+
+
+@wp.kernel
+def combine_reward_kernel(
+    terms: wp.array2d[float],
+    term_weights: wp.array[float],
+    terminated: wp.array[wp.int32],
+    truncated: wp.array[wp.int32],
+    # outputs
+    reward: wp.array[float],
+    done: wp.array[wp.int32],  # in: last step's done; out: this step's
+    episode_return: wp.array[float],
+    episode_length: wp.array[wp.int32],
+):
+    w = wp.tid()
+    r = float(0.0)
+    for k in range(terms.shape[1]):
+        r += term_weights[k] * terms[w, k]
+    reward[w] = r
+    # a world that was done last step was reset since: its episode starts over
+    ret = episode_return[w]
+    length = episode_length[w]
+    if done[w] != 0:
+        ret = 0.0
+        length = 0
+    done[w] = wp.where(terminated[w] != 0 or truncated[w] != 0, 1, 0)
+    episode_return[w] = ret + r
+    episode_length[w] = length + 1
+
+
+@wp.kernel
+def reset_worlds_kernel(
+    need: wp.array[wp.int32],
+    frame: wp.array[wp.int32],
+    ref_q: wp.array[float],
+    ref_qd: wp.array[float],
+    root_com: wp.array[wp.vec3],
+    coords: int,
+    dofs: int,
+    # outputs
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    target: wp.array[float],
+    world_mask: wp.array[wp.bool],
+    articulation_mask: wp.array[wp.bool],
+):
+    """Reference state initialisation of world w at its (new) frame; marks it in the reset masks.
+    The free joint's linear velocity is the COM's (Newton's convention): v_origin + w x (R com)."""
+    w = wp.tid()
+    on = need[w] != 0
+    world_mask[w] = on
+    articulation_mask[w] = on
+    if not on:
+        return
+    f = frame[w]
+    for i in range(coords):
+        joint_q[w * coords + i] = ref_q[f * coords + i]
+        target[w * coords + i] = ref_q[f * coords + i]
+    q_root = wp.quat(ref_q[f * coords + 3], ref_q[f * coords + 4], ref_q[f * coords + 5], ref_q[f * coords + 6])
+    v = wp.vec3(ref_qd[f * dofs + 0], ref_qd[f * dofs + 1], ref_qd[f * dofs + 2])
+    om = wp.vec3(ref_qd[f * dofs + 3], ref_qd[f * dofs + 4], ref_qd[f * dofs + 5])
+    v_com = v + wp.cross(om, wp.quat_rotate(q_root, root_com[w]))
+    joint_qd[w * dofs + 0] = v_com[0]
+    joint_qd[w * dofs + 1] = v_com[1]
+    joint_qd[w * dofs + 2] = v_com[2]
+    for i in range(3, dofs):
+        joint_qd[w * dofs + i] = ref_qd[f * dofs + i]
+
+
+@wp.kernel
+def bump_seed_kernel(
+    # outputs
+    seed: wp.array[wp.int32],
+):
+    seed[0] = seed[0] + 1
+
+
+# numpy references
+
+
+def apply_actions_numpy(actions, ref_q, frame, clip_last, lower, upper, coords, hinge_start, mode, scale):
+    n, h = actions.shape
+    if mode == ACTION_ABSOLUTE:
+        t = 0.5 * (lower + upper) + 0.5 * (upper - lower) * actions
+    else:
+        f = np.minimum(frame + 1, clip_last)
+        t = ref_q.reshape(-1, coords)[f, hinge_start : hinge_start + h] + scale * actions
+    return np.clip(t, lower, upper)
+
+
+def reset_state_numpy(frame, ref_q, ref_qd, root_com, coords, dofs):
+    """(joint_q (N, coords), joint_qd (N, dofs)) of worlds reset at ``frame``."""
+    q = ref_q.reshape(-1, coords)[frame].astype(np.float64)
+    qd = ref_qd.reshape(-1, dofs)[frame].astype(np.float64)
+    x, y, z, w_ = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
+    u = np.stack([x, y, z], -1)
+    c = root_com
+    t = 2 * np.cross(u, c)
+    r = c + w_[:, None] * t + np.cross(u, t)
+    qd = qd.copy()
+    qd[:, :3] = qd[:, :3] + np.cross(qd[:, 3:6], r)
+    return q, qd

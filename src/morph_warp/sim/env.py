@@ -1,0 +1,263 @@
+"""Batched imitation environment: N Newton worlds of the SMPL humanoid imitating reference clips.
+
+One policy step (all on the device, no host synchronisation; on CUDA captured once as a graph):
+  actions -> PD targets -> physics substeps (SolverMuJoCo) -> frame + 1 -> reward terms, MPJPE,
+  termination (MPJPE > max_mpjpe_m or non-finite state) and truncation (end of clip) -> weighted
+  reward -> hard-negative weights -> resets of done worlds (reference state initialisation at a
+  sampled clip and frame) -> observations.
+Observations, rewards and dones are Warp arrays; ``obs``, ``reward``, ``done``... are torch views
+of the same memory (``wp.to_torch``), so the learner reads them zero-copy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+import newton
+from morph_warp.kernels import env_ops, imitation, sampling
+from morph_warp.sim.humanoid import build_humanoid_worlds
+from morph_warp.sim.reference import ReferenceClips
+
+
+@dataclass
+class EnvConfig:
+    """Settings of the imitation environment (defaults: the paper's and PHC's)."""
+
+    world_count: int = 16
+    """number of parallel worlds N"""
+    physics_hz: float = 60.0
+    """physics frame rate (Hz)"""
+    substeps: int = 2
+    """solver substeps per physics frame (60 Hz x 2 = 120 Hz solver steps)"""
+    control_hz: float = 30.0
+    """policy rate (Hz); the reference clips are resampled to it"""
+    action_mode: str = "residual"
+    """'residual': target = reference angle + action_scale * a; 'absolute' (the paper's): a in [-1, 1] spans the joint range"""
+    action_scale: float = 0.5
+    """radians per unit action in residual mode"""
+    max_mpjpe_m: float = 0.5
+    """early termination when the mean body position error exceeds this (metres)"""
+    k_rot: float = 10.0
+    k_pos: float = 100.0
+    k_vel: float = 0.1
+    k_angvel: float = 0.1
+    w_rot: float = 0.3
+    w_pos: float = 0.5
+    w_vel: float = 0.1
+    w_angvel: float = 0.1
+    w_energy: float = 0.0005
+    """weight of the energy term (-sum |tau * qdot|, watts)"""
+    gains: str = "phc"
+    """PD gain table: 'phc' or 'morph' (Morph's code). PHC's stiffer ankles hold an open-loop standing
+    reference better: MPJPE after 0.83 s of zero residual actions 27 mm vs 51 mm (CPU, tests/test_env.py)"""
+    hard_negative: bool = True
+    """double a clip's sampling weight each time its imitation fails"""
+    random_start: bool = True
+    """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
+    seed: int = 0
+    solver_options: dict = field(default_factory=dict)
+
+    @property
+    def solver_steps_per_control(self) -> int:
+        ratio = self.physics_hz / self.control_hz
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError("physics_hz must be a whole multiple of control_hz")
+        return int(round(ratio)) * self.substeps
+
+    @property
+    def term_weights(self) -> np.ndarray:
+        return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy], np.float32)
+
+
+class ImitationEnv:
+    """N humanoid worlds imitating ``reference`` (see the module docstring).
+
+    Attributes (torch views of device memory, N = world_count, H = 69 hinges):
+        obs (N, D) float32 observation (layout: ``morph_warp.kernels.imitation``);
+        actions (N, H) float32, written by the caller before ``step``;
+        reward (N,) weighted sum of the terms; terms (N, 5) unweighted (rot, pos, vel, angvel, energy);
+        mpjpe (N,) metres; terminated, truncated, done (N,) int32 of the last step;
+        episode_return (N,), episode_length (N,) int32 of each world's current episode (for a world
+            done in the last step: of the episode that just ended);
+        world_clip (N,) int32 clip index of each world; weights (C,) hard-negative weights.
+    """
+
+    term_names = imitation.REWARD_TERMS
+
+    def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None):
+        self.config = cfg = config or EnvConfig()
+        if abs(reference.fps - cfg.control_hz) > 1e-6:
+            raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
+        self.device = wp.get_device(device)
+        self.reference = reference
+        self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options)
+        lay = self.worlds.layout
+        self.layout = lay
+        n, b, c = cfg.world_count, lay.body_count, reference.clip_count
+        self.world_count, self.body_count = n, b
+        self.hinge_count = lay.joint_coord_count - lay.hinge_coord_start
+        self.sim_dt = 1.0 / (cfg.physics_hz * cfg.substeps)
+        self._steps = cfg.solver_steps_per_control
+        d = self.device
+
+        def arr(x, dtype):
+            return wp.array(np.ascontiguousarray(x), dtype=dtype, device=d)
+
+        self.ref = (
+            arr(reference.body_pos.reshape(-1, 3), wp.vec3),
+            arr(reference.body_rot.reshape(-1, 4), wp.quat),
+            arr(reference.body_vel.reshape(-1, 3), wp.vec3),
+            arr(reference.body_angvel.reshape(-1, 3), wp.vec3),
+        )
+        self.ref_q = arr(reference.joint_q.reshape(-1), wp.float32)
+        self.ref_qd = arr(reference.joint_qd.reshape(-1), wp.float32)
+        self.clip_start = arr(reference.clip_start, wp.int32)
+        self.clip_length = arr(reference.clip_length, wp.int32)
+        self._weights = wp.ones(c, dtype=wp.float32, device=d)
+        self._cdf = wp.zeros(c, dtype=wp.float32, device=d)
+        self._clip_failed = wp.zeros(c, dtype=wp.int32, device=d)
+        self._lower = arr(lay.hinge_lower, wp.float32)
+        self._upper = arr(lay.hinge_upper, wp.float32)
+        self._term_weights = arr(cfg.term_weights, wp.float32)
+        self._seed = arr(np.array([cfg.seed * 7919 + 1], np.int32), wp.int32)
+        model = self.worlds.model
+        self._root_com = arr(model.body_com.numpy().reshape(n, b, 3)[:, 0], wp.vec3)
+
+        self._actions = wp.zeros((n, self.hinge_count), dtype=wp.float32, device=d)
+        self._obs = wp.zeros((n, imitation.observation_size(b)), dtype=wp.float32, device=d)
+        self._terms = wp.zeros((n, len(imitation.REWARD_TERMS)), dtype=wp.float32, device=d)
+        self._reward = wp.zeros(n, dtype=wp.float32, device=d)
+        self._mpjpe = wp.zeros(n, dtype=wp.float32, device=d)
+        self._terminated = wp.zeros(n, dtype=wp.int32, device=d)
+        self._truncated = wp.zeros(n, dtype=wp.int32, device=d)
+        self._done = wp.zeros(n, dtype=wp.int32, device=d)
+        self._episode_return = wp.zeros(n, dtype=wp.float32, device=d)
+        self._episode_length = wp.zeros(n, dtype=wp.int32, device=d)
+        self._world_clip = wp.zeros(n, dtype=wp.int32, device=d)
+        self._frame = wp.zeros(n, dtype=wp.int32, device=d)
+        self._clip_last = wp.zeros(n, dtype=wp.int32, device=d)
+        self._world_mask = wp.zeros(n + 1, dtype=wp.bool, device=d)
+        self._articulation_mask = wp.zeros(n, dtype=wp.bool, device=d)
+        self._graph = None
+        self._bind_torch()
+
+    # ------------------------------------------------------------------ torch views
+    def _bind_torch(self):
+        t = wp.to_torch
+        self.obs, self.actions, self.reward, self.terms = t(self._obs), t(self._actions), t(self._reward), t(self._terms)
+        self.mpjpe, self.terminated, self.truncated, self.done = t(self._mpjpe), t(self._terminated), t(self._truncated), t(self._done)
+        self.episode_return, self.episode_length = t(self._episode_return), t(self._episode_length)
+        self.world_clip, self.frame, self.weights = t(self._world_clip), t(self._frame), t(self._weights)
+
+    @property
+    def observation_size(self) -> int:
+        return int(self._obs.shape[1])
+
+    @property
+    def action_size(self) -> int:
+        return self.hinge_count
+
+    @property
+    def state(self) -> newton.State:
+        """The current Newton state (body_q, body_qd, joint_q, joint_qd of every world)."""
+        return self.worlds.state_0
+
+    # ------------------------------------------------------------------ device work
+    def _reset_masked(self, need: wp.array):
+        """Sample clips for worlds with need != 0, put them at their reference state, refresh body poses."""
+        w, d = self.worlds, self.device
+        lay = self.layout
+        sampling.sample_clips(need, self._weights, self._cdf, self.clip_start, self.clip_length, self._seed,
+                              self._world_clip, self._frame, self._clip_last, self.config.random_start, device=d)
+        wp.launch(env_ops.reset_worlds_kernel, dim=self.world_count,
+                  inputs=[need, self._frame, self.ref_q, self.ref_qd, self._root_com, lay.joint_coord_count, lay.joint_dof_count],
+                  outputs=[w.state_0.joint_q, w.state_0.joint_qd, w.control.joint_target_q, self._world_mask,
+                           self._articulation_mask], device=d)
+        w.solver.reset(w.state_0, world_mask=self._world_mask, flags=0)
+        newton.eval_fk(w.model, w.state_0.joint_q, w.state_0.joint_qd, w.state_0, mask=self._articulation_mask)
+        wp.launch(env_ops.bump_seed_kernel, dim=1, outputs=[self._seed], device=d)
+
+    def _observe(self):
+        s = self.worlds.state_0
+        imitation.launch_observation(s.body_q, s.body_qd, self.worlds.model.body_com, self.ref, self._frame,
+                                     self._clip_last, self.body_count, self._obs, device=self.device)
+
+    def _physics(self):
+        w = self.worlds
+        for _ in range(self._steps):
+            w.state_0.clear_forces()
+            w.solver.step(w.state_0, w.state_1, w.control, None, self.sim_dt)
+            w.state_0, w.state_1 = w.state_1, w.state_0
+
+    def _step_device(self):
+        cfg, w, d, lay = self.config, self.worlds, self.device, self.layout
+        n = self.world_count
+        wp.launch(env_ops.apply_actions_kernel, dim=(n, self.hinge_count),
+                  inputs=[self._actions, self.ref_q, self._frame, self._clip_last, self._lower, self._upper,
+                          lay.joint_coord_count, lay.hinge_coord_start,
+                          env_ops.ACTION_RESIDUAL if cfg.action_mode == "residual" else env_ops.ACTION_ABSOLUTE,
+                          float(cfg.action_scale)],
+                  outputs=[w.control.joint_target_q], device=d)
+        self._physics()
+        wp.launch(env_ops.advance_frame_kernel, dim=n, outputs=[self._frame], device=d)
+        s = w.state_0
+        imitation.launch_reward(
+            s.body_q, s.body_qd, w.model.body_com, (s.joint_q, s.joint_qd, w.control.joint_target_q), self.ref,
+            self._frame, self._clip_last, self.body_count,
+            (lay.joint_coord_count, lay.joint_dof_count, lay.hinge_coord_start, lay.hinge_dof_start),
+            (w.model.joint_target_ke, w.model.joint_target_kd, cfg.k_rot, cfg.k_pos, cfg.k_vel, cfg.k_angvel),
+            cfg.max_mpjpe_m, (self._terms, self._mpjpe, self._terminated, self._truncated), device=d)
+        wp.launch(env_ops.combine_reward_kernel, dim=n, inputs=[self._terms, self._term_weights, self._terminated, self._truncated],
+                  outputs=[self._reward, self._done, self._episode_return, self._episode_length], device=d)
+        if cfg.hard_negative:
+            sampling.update_weights(self._terminated, self._world_clip, self._clip_failed, self._weights, device=d)
+
+    def _post_step_device(self):
+        self._reset_masked(self._done)
+        self._observe()
+
+    # ------------------------------------------------------------------ public API
+    def reset(self):
+        """Reset every world (reference state initialisation); returns ``obs``."""
+        all_worlds = wp.ones(self.world_count, dtype=wp.int32, device=self.device)
+        for a in (self._done, self._episode_length, self._episode_return):
+            a.zero_()
+        self._reset_masked(all_worlds)
+        self._observe()
+        return self.obs
+
+    def reset_worlds(self, mask):
+        """Reset the worlds where ``mask`` (N,) (torch or numpy, bool or int) is set; others are untouched."""
+        need = wp.array(np.asarray(mask.cpu() if hasattr(mask, "cpu") else mask).astype(np.int32), dtype=wp.int32, device=self.device)
+        self._reset_masked(need)
+        self._observe()
+        return self.obs
+
+    def step(self, actions=None):
+        """Advance every world one policy step; done worlds are reset before the new ``obs`` is written.
+
+        Args:
+            actions: optional (N, 69) torch tensor copied into ``self.actions`` first.
+
+        Returns:
+            (obs, reward, done) torch views; ``terms``, ``mpjpe``, ``terminated``, ``truncated``,
+            ``episode_return`` and ``episode_length`` (before the reset) are updated too.
+        """
+        if actions is not None:
+            self.actions.copy_(actions)
+        if self.device.is_cuda:
+            if self._graph is None:
+                if self._steps % 2:
+                    raise ValueError("CUDA graph capture needs an even number of solver steps per policy step")
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._step_device()
+                    self._post_step_device()
+                self._graph = cap.graph
+            wp.capture_launch(self._graph)
+        else:
+            self._step_device()
+            self._post_step_device()
+        return self.obs, self.reward, self.done

@@ -1,0 +1,85 @@
+"""The imitation environment on CPU: contract, termination, standing, masked resets."""
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from morph_warp.motion import quat
+from morph_warp.motion.kinematics import forward_kinematics
+from morph_warp.motion.motion import Motion
+from morph_warp.sim.env import EnvConfig, ImitationEnv
+from morph_warp.sim.reference import build_reference
+
+wp.config.enable_backward = False
+wp.config.quiet = True
+
+
+def standing_clip(frames=60, fps=30.0, jump_at=None):
+    from morph_warp.sim.humanoid import load_humanoid_spec
+    from morph_warp.sim.humanoid_asset import standing_root_position
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+
+    spec = load_humanoid_spec()
+    root = np.tile(standing_root_position(smpl_body_shapes(), spec.skeleton()), (frames, 1))
+    if jump_at is not None:
+        root[jump_at:, 0] += 1.0
+    rot = quat.identity((frames, 24))
+    _, joints = forward_kinematics(rot, root)
+    return Motion(joints=joints, fps=fps, rotations=rot, root_translation=root, name="stand")
+
+
+@pytest.fixture(scope="module")
+def env():
+    from morph_warp.assets import asset_path
+    from morph_warp.motion.formats import read_motions
+
+    clips = read_motions(asset_path("samples/run_in_circle_results.npy")) + [standing_clip()]
+    e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=4, seed=1), device="cpu")
+    e.reset()
+    return e
+
+
+def test_contract_shapes_finite_and_in_range(env):
+    assert env.obs.shape == (4, env.observation_size)
+    assert env.actions.shape == (4, 69)
+    for _ in range(5):
+        obs, rew, done = env.step(torch.zeros(4, 69))
+        assert torch.isfinite(obs).all() and torch.isfinite(rew).all()
+        assert torch.isfinite(env.terms).all()
+        assert ((env.terms[:, :4] >= 0) & (env.terms[:, :4] <= 1)).all()
+        assert (env.terms[:, 4] <= 0).all()
+        assert done.dtype == torch.int32 and rew.shape == (4,)
+
+
+def test_masked_reset_touches_only_those_worlds(env):
+    env.step(torch.zeros(4, 69))
+    q_before = env.state.joint_q.numpy().reshape(4, -1).copy()
+    obs_before = env.obs.clone()
+    env.reset_worlds(np.array([0, 1, 0, 0]))
+    q_after = env.state.joint_q.numpy().reshape(4, -1)
+    np.testing.assert_array_equal(q_after[[0, 2, 3]], q_before[[0, 2, 3]])
+    torch.testing.assert_close(env.obs[[0, 2, 3]], obs_before[[0, 2, 3]])
+    ref_q = env.reference.joint_q[env.frame[1].item()]
+    np.testing.assert_allclose(q_after[1], ref_q, atol=1e-6)
+
+
+def test_standing_reference_is_held_and_a_jump_terminates():
+    clips = [standing_clip(), standing_clip(jump_at=10)]
+    e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=2, random_start=False, hard_negative=False), device="cpu")
+    e.reset()
+    # steer the hard-negative draw: world 0 gets the standing clip, world 1 the jumping one
+    for w, weights in ((0, [1.0, 0.0]), (1, [0.0, 1.0])):
+        e.weights.copy_(torch.tensor(weights))
+        mask = np.zeros(2, int)
+        mask[w] = 1
+        e.reset_worlds(mask)
+    assert e.world_clip.tolist() == [0, 1] and e.frame.tolist() == e.reference.clip_start.tolist()
+    worst, terminated_at = 0.0, None
+    for step in range(30):
+        e.step(torch.zeros(2, 69))
+        worst = max(worst, float(e.mpjpe[0]))
+        if terminated_at is None and int(e.terminated[1]):
+            terminated_at = step
+    assert worst < 0.05, f"standing MPJPE reached {worst * 1000:.1f} mm"
+    assert terminated_at is not None and terminated_at <= 10
