@@ -234,16 +234,23 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--compile", action="store_true", help="also time torch.compile of the torch version")
     p.add_argument("--name", default="kernels", help="results file benchmarks/results/<name>.json")
+    p.add_argument("--torch-threads", type=int, default=None,
+                   help="torch CPU threads (default: 1 on --device cpu, as Warp's CPU kernels run on one thread; "
+                        "torch's default elsewhere)")
     args = p.parse_args(argv)
 
     wp.config.enable_backward = False
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no banner or module-load lines
     wp.init()
     wp_device = wp.get_device(args.device)
     torch_device = torch.device(wp.device_to_torch(wp_device))
+    threads = args.torch_threads or (1 if torch_device.type == "cpu" else None)
+    if threads:
+        torch.set_num_threads(threads)
     env = _report.environment(str(torch_device))
     print(f"card: {env['card']}  cpu: {env['cpu']}  warp {env['versions']['warp-lang']}  torch {env['versions']['torch']}")
-    print(f"B = {B} bodies, {args.frames} reference frames, {args.repeats} repeats, median ms per call")
+    print(f"B = {B} bodies, {args.frames} reference frames, {args.repeats} repeats, median ms per call, "
+          f"torch CPU threads {torch.get_num_threads()}")
 
     results = [run_size(n, args, wp_device, torch_device) for n in args.worlds]
 
@@ -278,7 +285,8 @@ def main(argv=None) -> int:
               f"(observation + reward): not evaluated by this run ({torch_device.type}, worlds {args.worlds})")
 
     payload = {**env, "device": str(torch_device), "bodies": B, "frames": args.frames, "repeats": args.repeats,
-               "warmup": args.warmup, "seed": args.seed, "layout": LAYOUT, "k_gains": K_GAINS,
+               "warmup": args.warmup, "seed": args.seed,
+               "torch_threads": torch.get_num_threads(), "layout": LAYOUT, "k_gains": K_GAINS,
                "max_mpjpe": MAX_MPJPE, "timing": "median ms per call, each call followed by device sync",
                "target": target, "results": results}
     path = _report.write_result(args.name, payload)

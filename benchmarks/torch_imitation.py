@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import torch
 
-OBS_PER_BODY = 39
-
 
 def _qmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product of xyzw quaternions (..., 4), broadcasting."""

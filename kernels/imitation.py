@@ -344,5 +344,10 @@ def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, la
     ], -1)
     mpjpe = np.mean(np.linalg.norm(rpos[frame] - p, axis=-1), -1)
     terminated = (mpjpe > max_mpjpe).astype(np.int32)
+    # a world with a non-finite state gets zero terms, MPJPE 2 x max and is terminated
+    bad = ~(np.isfinite(p).all((-1, -2)) & np.isfinite(v).all((-1, -2)) & np.isfinite(om).all((-1, -2)) & np.isfinite(terms[:, 4]))
+    terms[bad] = 0.0
+    mpjpe = np.where(bad, 2.0 * max_mpjpe, mpjpe)
+    terminated[bad] = 1
     truncated = ((terminated == 0) & (frame >= clip_last)).astype(np.int32)
     return terms, mpjpe, terminated, truncated

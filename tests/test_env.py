@@ -12,7 +12,7 @@ from morph_warp.sim.env import EnvConfig, ImitationEnv
 from morph_warp.sim.reference import build_reference
 
 wp.config.enable_backward = False
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING
 
 
 def standing_clip(frames=60, fps=30.0, jump_at=None):

@@ -78,6 +78,16 @@ def test_spec_round_trips_through_the_file():
     assert back.total_mass_kg == pytest.approx(70.0, rel=1e-6)
 
 
+def test_native_mujoco_loads_the_asset():
+    mujoco = pytest.importorskip("mujoco")
+    m = mujoco.MjModel.from_xml_path(str(asset_path("smpl_humanoid.xml")))
+    assert (m.nbody, m.nq, m.nv) == (25, 76, 75)  # world + 24 bodies; free joint + 69 hinges
+    assert m.body_mass.sum() == pytest.approx(70.0, rel=1e-6)
+    # geoms never collide with each other, only with a default (contype = conaffinity = 1) floor
+    assert all(m.geom_contype[g] & m.geom_conaffinity[h] == 0 for g in range(m.ngeom) for h in range(m.ngeom))
+    assert all(m.geom_contype[g] & 1 for g in range(m.ngeom))
+
+
 def test_asset_stands_on_the_floor_and_limits_are_sane():
     spec = ha.parse_humanoid_mjcf(asset_path("smpl_humanoid.xml").read_text())
     low = shape_lowest_points(spec.shapes, _rest_bodies(smpl_skeleton(), spec.body_pos[0]))[0, :, 2]
@@ -239,14 +249,19 @@ def test_pd_targets_drive_the_named_hinges(worlds, newton_mods):
     assert np.abs(out[:, 7:][:, others]).max() < 0.3
 
 
-def test_same_dynamics_as_add_mjcf(worlds, newton_mods):
-    """Our SMPL-order build and Newton's add_mjcf (depth-first order) of the same file simulate alike."""
-    wp, newton = newton_mods
+@pytest.fixture(scope="module")
+def mjcf_reference(worlds, newton_mods):
+    """Newton's add_mjcf of the same file (depth-first body order), same PD gains, its own SolverMuJoCo.
+
+    Returns (model, solver, body_of, coord_of): the add_mjcf body index of each SMPL body and the
+    add_mjcf ``joint_q`` index of each of our 76 coordinates.
+    """
+    _, newton = newton_mods
     layout = worlds.layout
     template = newton.ModelBuilder()
     template.add_mjcf(str(asset_path("smpl_humanoid.xml")))
     names = [label.split("/")[-1] for label in template.body_label]
-    body_of = np.array([names.index(n) for n in NAMES])  # add_mjcf body index of each SMPL body
+    body_of = np.array([names.index(n) for n in NAMES])
     joint_of = [list(template.joint_child).index(b) for b in body_of]
     coord_of = list(range(7))
     for j in range(1, 24):
@@ -258,34 +273,58 @@ def test_same_dynamics_as_add_mjcf(worlds, newton_mods):
             template.joint_target_kd[d] = float(layout.dof_kd[6 + 3 * (j - 1) + k])
             template.joint_target_mode[d] = int(newton.JointTargetMode.POSITION)
     scene = newton.ModelBuilder()
-    scene.replicate(template, copy_count=1)
+    scene.replicate(template, copy_count=WORLDS)
     scene.add_ground_plane()
     model = scene.finalize(device="cpu")
     solver = newton.solvers.SolverMuJoCo(model)
+    return model, solver, body_of, np.array(coord_of)
 
+
+def test_compiled_mujoco_model_equals_add_mjcf(worlds, mjcf_reference):
+    """SolverMuJoCo compiles our SMPL-order model and add_mjcf's model into the same MuJoCo model."""
+    ours, theirs = worlds.solver.mjw_model, mjcf_reference[1].mjw_model
+    fields = (
+        "body_parentid", "body_pos", "body_mass", "body_inertia", "body_ipos", "jnt_type", "jnt_bodyid", "jnt_axis",
+        "jnt_range", "jnt_limited", "jnt_solref", "jnt_solimp", "dof_armature", "dof_damping", "geom_type",
+        "geom_bodyid", "geom_size", "geom_pos", "geom_quat", "geom_friction", "geom_solref", "geom_margin", "geom_gap",
+        "geom_contype", "geom_conaffinity", "actuator_trnid", "actuator_gainprm", "actuator_biasprm", "nexclude",
+    )
+    for name in fields:
+        a, b = getattr(ours, name), getattr(theirs, name)
+        a = a.numpy() if hasattr(a, "numpy") else np.asarray(a)
+        b = b.numpy() if hasattr(b, "numpy") else np.asarray(b)
+        np.testing.assert_allclose(a, b, atol=1e-6, err_msg=name)
+    assert ours.nbody == 25 and ours.nu == 69  # world + 24 bodies; one actuator per hinge
+
+
+def test_same_dynamics_as_add_mjcf(worlds, mjcf_reference, newton_mods):
+    """Our SMPL-order build and add_mjcf's depth-first build of the same file simulate alike."""
+    _, newton = newton_mods
+    model, solver, body_of, coord_of = mjcf_reference
+    layout = worlds.layout
     rng = np.random.default_rng(6)
-    q = layout.rest_joint_q.copy()
-    q[2] += 0.05
-    q[7:] = rng.uniform(0.3 * layout.hinge_lower, 0.3 * layout.hinge_upper)
-    q_mjcf = np.zeros(76)
-    q_mjcf[coord_of] = q
-    ours = _fresh_state(worlds, newton, np.tile(q, (WORLDS, 1)))
+    q = np.tile(layout.rest_joint_q, (WORLDS, 1))
+    q[:, 2] += 0.05
+    q[:, 7:] = rng.uniform(0.3 * layout.hinge_lower, 0.3 * layout.hinge_upper, size=(WORLDS, 69))
+    q_mjcf = np.zeros_like(q)
+    q_mjcf[:, coord_of] = q
+    ours = _fresh_state(worlds, newton, q)
     control = worlds.model.control()
-    control.joint_target_q.assign(np.tile(q, WORLDS).astype(np.float32))
+    control.joint_target_q.assign(q.astype(np.float32).reshape(-1))
     theirs_0, theirs_1 = model.state(), model.state()
-    theirs_0.joint_q.assign(q_mjcf.astype(np.float32))
+    theirs_0.joint_q.assign(q_mjcf.astype(np.float32).reshape(-1))
     newton.eval_fk(model, theirs_0.joint_q, theirs_0.joint_qd, theirs_0)
     control_mjcf = model.control()
-    control_mjcf.joint_target_q.assign(q_mjcf.astype(np.float32))
+    control_mjcf.joint_target_q.assign(q_mjcf.astype(np.float32).reshape(-1))
     ours = _run(worlds, ours, control, 60)
     for _ in range(60):
         theirs_0.clear_forces()
         solver.step(theirs_0, theirs_1, control_mjcf, None, 1.0 / 120.0)
         theirs_0, theirs_1 = theirs_1, theirs_0
-    a = ours.body_q.numpy()[:24]
-    b = theirs_0.body_q.numpy()[body_of]
-    assert a[0, 2] < q[2] - 0.01  # it fell onto the floor, so contacts took part
-    np.testing.assert_allclose(a[:, :3], b[:, :3], atol=1e-4)
+    a = ours.body_q.numpy().reshape(WORLDS, 24, 7)
+    b = theirs_0.body_q.numpy().reshape(WORLDS, 24, 7)[:, body_of]
+    assert np.all(a[:, 0, 2] < q[:, 2] - 0.01)  # it fell onto the floor, so contacts took part
+    np.testing.assert_allclose(a[..., :3], b[..., :3], atol=1e-4)
 
 
 def test_stands_for_two_seconds(worlds, newton_mods):

@@ -7,7 +7,7 @@ import warp as wp
 from morph_warp.kernels import imitation as K
 
 wp.config.enable_backward = False
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING
 
 N, B, F = 7, 24, 40
 CPW, DPW, HC, HD = 7 + 69, 6 + 69, 7, 6

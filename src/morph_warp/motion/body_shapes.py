@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from morph_warp.motion.skeleton import smpl_skeleton
+
 SPHERE, CAPSULE, BOX = 0, 1, 2
 
 
@@ -111,8 +113,6 @@ def smpl_body_shapes(skeleton=None) -> BodyShapes:
         BodyShapes with S = 24 shapes; ``foot`` = (left ankle box, left toe box, right ankle box,
         right toe box) = (7, 10, 8, 11).
     """
-    from morph_warp.motion.skeleton import smpl_skeleton
-
     sk = skeleton if skeleton is not None else smpl_skeleton()
     if sk.joint_count != 24:
         raise ValueError(f"the SMPL humanoid needs a 24-joint skeleton, got {sk.joint_count}")

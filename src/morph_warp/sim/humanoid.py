@@ -8,7 +8,9 @@ and adds links, joints and shapes through the builder API in SMPL order: body ``
 shape ``j`` of the humanoid are SMPL joint ``j``, so ``state.body_q`` viewed as (N, 24, 7) is in
 SMPL order in every world, and every body's label is its SMPL joint name. (Newton allows any
 parent-before-child order; SolverMuJoCo sorts bodies into MuJoCo's tree order internally and maps
-them back.) The test suite checks that this matches ``add_mjcf`` of the same file body by body.
+them back, warning that the order is not depth first; :func:`build_humanoid_worlds` silences that
+warning.) tests/test_humanoid.py checks that SolverMuJoCo compiles this model and ``add_mjcf``'s
+model of the same file into the same MuJoCo model, and that both simulate the same trajectories.
 
 Joints: a FREE root on the pelvis, then one D6 joint with three angular axes per other body, in the
 body's hinge order (:data:`~morph_warp.sim.humanoid_asset.HINGE_ORDER`), with the file's limits and
@@ -19,8 +21,9 @@ constructed; set different gains before building the solver, or call
 ``model.joint_target_ke/kd``. Targets go in ``control.joint_target_q`` in the ``joint_q`` layout of
 :mod:`morph_warp.sim.joint_coords` (free root 7 coordinates — not driven — then 69 hinge angles).
 
-Shapes never collide with each other (every pair of humanoid shapes is filtered), only with other
-things in the world such as the ground plane.
+Shapes never collide with each other (they share the negative collision group
+:data:`HUMANOID_COLLISION_GROUP`), only with other things in the world such as the ground plane;
+SolverMuJoCo compiles this into the file's ``contype="1" conaffinity="0"``-equivalent masks.
 """
 
 from __future__ import annotations
@@ -38,7 +41,18 @@ from morph_warp.sim import joint_coords
 from morph_warp.sim.humanoid_asset import AXIS_NAMES, HumanoidSpec, parse_humanoid_mjcf
 from morph_warp.sim.pd_gains import pd_gains
 
+# Joint limits keep MuJoCo's implicit softness (solreflimit 0.02 1), as ``add_mjcf`` of the file gives
+# them; Newton keeps this per-DoF provenance flag among its MuJoCo solver's private constants.
+from newton._src.solvers.mujoco.constants import SOLREF_MODE_MJCF_DEFAULT  # noqa: E402
+
 HUMANOID_ASSET = "smpl_humanoid.xml"
+
+# Constraint capacity per world. Newton's estimate (njmax 64) overflowed on an H100 once the
+# humanoids fell and touched the floor with many shapes (4 contact rows per pyramidal contact plus
+# joint limits), which silently drops constraints; these hold a lying humanoid with all limits active.
+DEFAULT_SOLVER_OPTIONS = {"njmax": 256, "nconmax": 64}
+# Newton collision group of the humanoid's shapes (negative: collides with everything but itself)
+HUMANOID_COLLISION_GROUP = -1
 
 
 @dataclass(frozen=True)
@@ -104,6 +118,8 @@ def _shape_cfg(builder: newton.ModelBuilder, density: float, friction: np.ndarra
     cfg.mu = float(friction[0])
     cfg.mu_torsional = float(friction[1])
     cfg.mu_rolling = float(friction[2])
+    # a negative group collides with everything except itself: no self-collision, ground contact
+    cfg.collision_group = HUMANOID_COLLISION_GROUP
     return cfg
 
 
@@ -140,6 +156,12 @@ def add_smpl_humanoid(
     root = wp.transform(wp.vec3(*spec.body_pos[0]), wp.quat_identity())
     root = base * root
 
+    newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+    limit_ke, limit_kd = builder.default_joint_cfg.limit_ke, builder.default_joint_cfg.limit_kd
+    limit_attributes = {
+        "mujoco:solreflimit_mode": dict.fromkeys(range(3), SOLREF_MODE_MJCF_DEFAULT),
+        "mujoco:solreflimit_gain_baseline": dict.fromkeys(range(3), wp.vec2(limit_ke, limit_kd)),
+    }
     bodies, joints = [], []
     unit = (wp.vec3(1.0, 0.0, 0.0), wp.vec3(0.0, 1.0, 0.0), wp.vec3(0.0, 0.0, 1.0))
     for j in range(n):
@@ -156,6 +178,8 @@ def add_smpl_humanoid(
                     axis=unit[int(spec.hinge_axes[j, k])],
                     limit_lower=float(spec.hinge_limits[j, k, 0]),
                     limit_upper=float(spec.hinge_limits[j, k, 1]),
+                    limit_ke=limit_ke,
+                    limit_kd=limit_kd,
                     armature=float(spec.armature[j, k]),
                     target_ke=float(kp[j]),
                     target_kd=float(kd[j]),
@@ -171,6 +195,7 @@ def add_smpl_humanoid(
                     parent_xform=wp.transform(wp.vec3(*spec.body_pos[j]), wp.quat_identity()),
                     child_xform=wp.transform_identity(),
                     label=name,
+                    custom_attributes=limit_attributes,
                 )
             )
         shapes = spec.shapes
@@ -194,11 +219,7 @@ def add_smpl_humanoid(
             else:
                 raise ValueError(f"shape {shapes.names[s]!r} has unknown kind {kind}")
     builder.add_articulation(joints, label="smpl_humanoid")
-
     shape_end = builder.shape_count
-    for a in range(shape_start, shape_end):
-        for c in range(a + 1, shape_end):
-            builder.add_shape_collision_filter_pair(a, c)
 
     hinge_body = np.repeat(np.arange(1, n), 3)
     hinge_axis = spec.hinge_axes[1:].reshape(-1)
@@ -284,7 +305,8 @@ def build_humanoid_worlds(
         device: Warp device for the model and solver.
         gains: PD gain table (``"morph"`` or ``"phc"``).
         spec: humanoid description (default: the bundled file).
-        solver_options: extra keyword arguments for ``newton.solvers.SolverMuJoCo``.
+        solver_options: keyword arguments for ``newton.solvers.SolverMuJoCo``, over
+            :data:`DEFAULT_SOLVER_OPTIONS`.
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -299,7 +321,7 @@ def build_humanoid_worlds(
         # diverging kinematics; it maps bodies and DoFs correctly (tests/test_humanoid.py checks the
         # solver against eval_fk and against add_mjcf's depth-first model of the same file).
         warnings.filterwarnings("ignore", message="Joint order is not in depth-first topological order")
-        solver = newton.solvers.SolverMuJoCo(model, **(solver_options or {}))
+        solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
     state_0, state_1 = model.state(), model.state()
     control = model.control()
     rest = np.tile(layout.rest_joint_q.astype(np.float32), world_count)

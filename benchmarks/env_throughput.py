@@ -1,0 +1,142 @@
+"""Policy steps per second of the imitation environment vs raw Newton stepping of the same humanoid.
+
+    python benchmarks/env_throughput.py --device cuda --worlds 1024 4096 8192 16384
+
+For each world count, in the same process and on the same card:
+- raw: ``build_humanoid_worlds`` + SolverMuJoCo, the same solver steps per policy step (60 Hz x 2
+  substeps, 30 Hz policy = 4 solver steps of 1/120 s), captured in a CUDA graph, no env work;
+- env: ``ImitationEnv.step`` with random actions (actions -> targets, the same physics, frame advance,
+  reward/termination kernels, hard-negative weights, resets, observations), one CUDA graph.
+Reports policy steps/s (worlds x steps / s), the env/raw ratio, and the GPU memory Warp holds after the run.
+Writes ``benchmarks/results/env_throughput.json``. Target: env work adds <= 25% over raw at 8k worlds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import environment, format_table, write_result  # noqa: E402
+
+
+def _time(fn, steps: int, sync) -> float:
+    fn()
+    sync()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    sync()
+    return time.perf_counter() - t0
+
+
+def bench_raw(world_count: int, device: str, steps: int, solver_steps: int, dt: float) -> dict:
+    import warp as wp
+
+    from morph_warp.sim.humanoid import build_humanoid_worlds
+
+    w = build_humanoid_worlds(world_count, device=device, gains="phc")
+
+    def simulate():
+        for _ in range(solver_steps):
+            w.state_0.clear_forces()
+            w.solver.step(w.state_0, w.state_1, w.control, None, dt)
+            w.state_0, w.state_1 = w.state_1, w.state_0
+
+    dev = wp.get_device(device)
+    if dev.is_cuda:
+        simulate()  # warm-up outside the capture (module loads)
+        with wp.ScopedCapture(device=dev) as cap:
+            simulate()
+        graph = cap.graph
+
+        def run():
+            wp.capture_launch(graph)
+    else:
+        run = simulate
+    seconds = _time(run, steps, lambda: wp.synchronize_device(dev))
+    mem = _used_memory(dev)
+    finite = bool(np.isfinite(w.state_0.body_q.numpy()).all())
+    del w
+    return {"steps_per_s": world_count * steps / seconds, "memory_gib": mem, "finite": finite}
+
+
+def bench_env(world_count: int, device: str, steps: int, reference) -> dict:
+    import torch
+    import warp as wp
+
+    from morph_warp.sim.env import EnvConfig, ImitationEnv
+
+    env = ImitationEnv(reference, EnvConfig(world_count=world_count, seed=0), device=device)
+    env.reset()
+    gen = torch.Generator(device=env.actions.device).manual_seed(0)
+    actions = torch.empty_like(env.actions)
+
+    def run():
+        actions.uniform_(-1.0, 1.0, generator=gen)
+        env.step(actions)
+
+    dev = wp.get_device(device)
+    seconds = _time(run, steps, lambda: wp.synchronize_device(dev))
+    mem = _used_memory(dev)
+    finite = bool(torch.isfinite(env.obs).all() and torch.isfinite(env.reward).all())
+    done_rate = float(env.done.float().mean())
+    del env
+    return {"steps_per_s": world_count * steps / seconds, "memory_gib": mem, "finite": finite, "done_rate_last": done_rate}
+
+
+def _used_memory(dev) -> float | None:
+    """GiB currently allocated by Warp on the device (model, solver, env buffers); None on CPU."""
+    import warp as wp
+
+    if not dev.is_cuda:
+        return None
+    return wp.get_mempool_used_mem_current(dev) / 2**30
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cuda")
+    p.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 8192, 16384])
+    p.add_argument("--steps", type=int, default=200, help="timed policy steps per size")
+    args = p.parse_args()
+
+    import warp as wp
+
+    wp.config.enable_backward = False
+    wp.config.log_level = wp.LOG_WARNING
+    from morph_warp.assets import asset_path
+    from morph_warp.motion.formats import read_motions
+    from morph_warp.sim.env import EnvConfig
+    from morph_warp.sim.reference import build_reference
+
+    cfg = EnvConfig()
+    clips = read_motions(asset_path("samples/run_in_circle_results.npy"))
+    reference = build_reference(clips, cfg.control_hz)
+    rows, results = [], []
+    for n in args.worlds:
+        raw = bench_raw(n, args.device, args.steps, cfg.solver_steps_per_control, 1.0 / (cfg.physics_hz * cfg.substeps))
+        gc.collect()
+        env = bench_env(n, args.device, args.steps, reference)
+        gc.collect()
+        ratio = raw["steps_per_s"] / env["steps_per_s"]
+        results.append({"worlds": n, "raw": raw, "env": env, "env_overhead": ratio - 1.0})
+        rows.append([n, raw["steps_per_s"], env["steps_per_s"], f"{100 * (ratio - 1):.1f}%",
+                     raw["memory_gib"] if raw["memory_gib"] is not None else "-", env["memory_gib"] if env["memory_gib"] is not None else "-"])
+        print(format_table(["worlds", "raw steps/s", "env steps/s", "env overhead", "raw GiB", "env GiB"], rows[-1:]), flush=True)
+    print()
+    print(format_table(["worlds", "raw steps/s", "env steps/s", "env overhead", "raw GiB", "env GiB"], rows))
+    print("target: env overhead <= 25% at 8192 worlds")
+    payload = {"benchmark": "env_throughput", **environment(args.device), "policy_hz": cfg.control_hz,
+               "solver_steps_per_policy_step": cfg.solver_steps_per_control, "timed_steps": args.steps, "results": results}
+    print("wrote", write_result("env_throughput", payload))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
