@@ -83,3 +83,11 @@ def test_standing_reference_is_held_and_a_jump_terminates():
             terminated_at = step
     assert worst < 0.05, f"standing MPJPE reached {worst * 1000:.1f} mm"
     assert terminated_at is not None and terminated_at <= 10
+
+
+def test_pose_features_match_the_observation_slice(env):
+    from morph_warp.sim.features import pose_feature_slice, pose_features_numpy
+
+    q = env.state.body_q.numpy().reshape(4, 24, 7)
+    feats = pose_features_numpy(q[..., :3], q[..., 3:])
+    np.testing.assert_allclose(env.obs[:, pose_feature_slice(24)].numpy(), feats, atol=1e-5)

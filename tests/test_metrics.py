@@ -238,7 +238,10 @@ def test_motion_metrics_poses_the_motion(shapes):
     motion = Motion(joints=joints[:, :22], fps=FPS)
     m = motion_metrics(motion, "cpu", shapes)
     ref = clip_metrics(motion.joints, pose_bodies(motion), FPS, shapes)
+    residual = m.pop("ik_residual_mm")
     assert m == pytest.approx(ref)
+    # FK-generated joints have the skeleton's bone lengths: the retarget is exact
+    assert 0.0 <= residual < 1e-3
     assert m["penetrate_mm"] < 5.0 and m["float_mm"] < 5.0
 
 
