@@ -42,6 +42,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from morph_warp.motion import quat
+
 OBS_PER_BODY = 39
 REWARD_TERMS = ("rot", "pos", "vel", "angvel", "energy")
 
@@ -59,7 +61,7 @@ def heading_inverse(q_root: wp.quat) -> wp.quat:
 
 
 @wp.func
-def write_rot6(obs: wp.array2d[float], w: int, col: int, q: wp.quat):
+def writerot6_numpy(obs: wp.array2d[float], w: int, col: int, q: wp.quat):
     c0 = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
     c1 = wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0))
     obs[w, col + 0] = c0[0]
@@ -119,13 +121,13 @@ def imitation_observation_kernel(
         rq = ref_rot[f_next * B + b]
         rv = ref_vel[f_next * B + b]
         rw = ref_angvel[f * B + b]
-        write_rot6(obs, w, 1 + b * 6, hinv * rq)
+        writerot6_numpy(obs, w, 1 + b * 6, hinv * rq)
         write_vec3(obs, w, 1 + B * 6 + b * 3, wp.quat_rotate(hinv, rp - root_p))
-        write_rot6(obs, w, 1 + B * 9 + b * 6, hinv * (rq * wp.quat_inverse(q)) * wp.quat_inverse(hinv))
+        writerot6_numpy(obs, w, 1 + B * 9 + b * 6, hinv * (rq * wp.quat_inverse(q)) * wp.quat_inverse(hinv))
         write_vec3(obs, w, 1 + B * 15 + b * 3, wp.quat_rotate(hinv, rp - p))
         write_vec3(obs, w, 1 + B * 18 + b * 3, wp.quat_rotate(hinv, rv - v))
         write_vec3(obs, w, 1 + B * 21 + b * 3, wp.quat_rotate(hinv, rw - om))
-        write_rot6(obs, w, 1 + B * 24 + b * 6, hinv * q)
+        writerot6_numpy(obs, w, 1 + B * 24 + b * 6, hinv * q)
         write_vec3(obs, w, 1 + B * 30 + b * 3, wp.quat_rotate(hinv, p - root_p))
         write_vec3(obs, w, 1 + B * 33 + b * 3, wp.quat_rotate(hinv, v))
         write_vec3(obs, w, 1 + B * 36 + b * 3, wp.quat_rotate(hinv, om))
@@ -267,29 +269,16 @@ def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body
 # ----------------------------------------------------------------------------------------------
 # numpy reference (tests compare the kernels with it on random data)
 
-
-def _qmul(a, b):
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
+_qmul, _qrot, _qinv = quat.multiply, quat.rotate, quat.conjugate
 
 
-def _qrot(q, v):
-    u, s = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(u, v)
-    return v + s * t + np.cross(u, t)
-
-
-def _qinv(q):
-    return np.concatenate([-q[..., :3], q[..., 3:]], -1) / np.sum(q * q, -1, keepdims=True)
-
-
-def _rot6(q):
+def rot6_numpy(q):
+    """(..., 6) first two columns of the rotation matrix of unit quaternions (..., 4)."""
     return np.concatenate([_qrot(q, np.array([1.0, 0, 0])), _qrot(q, np.array([0, 1.0, 0]))], -1)
 
 
-def _heading_inv(q_root):
+def heading_inverse_numpy(q_root):
+    """(..., 4) rotation about +Z undoing the yaw of root orientations (..., 4) (see ``heading_inverse``)."""
     x = _qrot(q_root, np.array([1.0, 0, 0]))
     yaw = np.arctan2(x[..., 1], x[..., 0])
     return np.stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(-yaw / 2), np.cos(-yaw / 2)], -1)
@@ -310,14 +299,14 @@ def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
     p, q, v, om = _sim_state(body_q, body_qd, body_com, n, B)
     rpos, rrot, rvel, rang = (np.asarray(a, np.float64).reshape(-1, B, a.shape[-1]) for a in ref)
     fn = np.minimum(frame + 1, clip_last)
-    hinv = _heading_inv(q[:, 0])[:, None]
+    hinv = heading_inverse_numpy(q[:, 0])[:, None]
     root_p = p[:, :1]
     rq = rrot[fn]
     blocks = [
-        _rot6(_qmul(hinv, rq)), _qrot(hinv, rpos[fn] - root_p),
-        _rot6(_qmul(_qmul(hinv, _qmul(rq, _qinv(q))), _qinv(hinv))), _qrot(hinv, rpos[fn] - p),
+        rot6_numpy(_qmul(hinv, rq)), _qrot(hinv, rpos[fn] - root_p),
+        rot6_numpy(_qmul(_qmul(hinv, _qmul(rq, _qinv(q))), _qinv(hinv))), _qrot(hinv, rpos[fn] - p),
         _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[frame] - om),
-        _rot6(_qmul(hinv, q)), _qrot(hinv, p - root_p), _qrot(hinv, v), _qrot(hinv, om),
+        rot6_numpy(_qmul(hinv, q)), _qrot(hinv, p - root_p), _qrot(hinv, v), _qrot(hinv, om),
     ]
     return np.concatenate([p[:, 0, 2:3]] + [b.reshape(n, -1) for b in blocks], -1)
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from morph_warp.kernels.imitation import _heading_inv, _qmul, _qrot, _rot6
+from morph_warp.kernels.imitation import heading_inverse_numpy, rot6_numpy
+from morph_warp.motion import quat
 from morph_warp.sim.reference import ReferenceClips
 
 
@@ -24,9 +25,9 @@ def pose_features_numpy(body_pos: np.ndarray, body_rot: np.ndarray) -> np.ndarra
     """(T, B*9) pose features of body positions (T, B, 3) and orientations (T, B, 4), as in the observation."""
     p = np.asarray(body_pos, np.float64)
     q = np.asarray(body_rot, np.float64)
-    hinv = _heading_inv(q[:, 0])[:, None]
-    rot6 = _rot6(_qmul(np.broadcast_to(hinv, q.shape), q))
-    pos = _qrot(np.broadcast_to(hinv, q.shape), p - p[:, :1])
+    hinv = heading_inverse_numpy(q[:, 0])[:, None]
+    rot6 = rot6_numpy(quat.multiply(np.broadcast_to(hinv, q.shape), q))
+    pos = quat.rotate(np.broadcast_to(hinv, q.shape), p - p[:, :1])
     t = p.shape[0]
     return np.concatenate([rot6.reshape(t, -1), pos.reshape(t, -1)], -1).astype(np.float32)
 
