@@ -1,0 +1,218 @@
+"""Command-line flags generated from config dataclasses, with the field docstrings as ``--help``.
+
+A field ``name`` of a dataclass becomes the flag ``--name`` (underscores as dashes); a field whose
+type is itself a dataclass becomes a group of flags prefixed with its name and a dot, so
+``TrainConfig.env.k_pos`` is ``--env.k-pos`` and ``TrainConfig.ppo.learning_rate`` is
+``--ppo.learning-rate``. The help text of a flag is the string literal written under the field in
+the class body (the cleanrl convention), followed by its default.
+
+Value syntax by field type: ``int``/``float``/``str`` one value; ``bool`` a pair ``--x`` /
+``--no-x``; ``X | None`` one value or ``none``; ``tuple[int, ...]`` one or more values; ``dict``
+a JSON object. Flags default to "not given" (``argparse.SUPPRESS``), so :func:`overrides_from_args`
+returns only what the user typed: a resumed run starts from its saved configs and applies those.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import textwrap
+import types
+import typing
+from functools import lru_cache
+
+_DEST_SEP = "__"  # argparse dest of "env.k_pos" is "env__k_pos" (a valid attribute name)
+
+
+@lru_cache(maxsize=None)
+def field_docs(cls) -> dict[str, str]:
+    """{field name: docstring} of a dataclass, from the string literal under each annotated field.
+
+    Fields without such a literal are absent. Inherited fields are looked up in the base classes.
+    """
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            source = textwrap.dedent(inspect.getsource(klass))
+        except (OSError, TypeError):
+            continue
+        body = ast.parse(source).body[0].body
+        for stmt, nxt in zip(body, body[1:]):
+            if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[stmt.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _unwrap_optional(tp):
+    """(inner type, accepts None) of ``X | None`` / ``Optional[X]``; other types unchanged."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0], True
+    return tp, False
+
+
+def _scalar_parser(tp, optional: bool, flag: str):
+    def parse(text: str):
+        if optional and text.lower() == "none":
+            return None
+        if tp is bool:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise argparse.ArgumentTypeError(f"{flag}: expected true or false, got {text!r}")
+        return tp(text)
+
+    parse.__name__ = getattr(tp, "__name__", "value")  # argparse names the type in its error message
+    return parse
+
+
+def _parse_json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON: {err.msg}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("expected a JSON object")
+    return value
+
+
+def _default_text(f: dataclasses.Field) -> str:
+    if f.default is not dataclasses.MISSING:
+        value = f.default
+    elif f.default_factory is not dataclasses.MISSING:
+        value = f.default_factory()
+    else:
+        return "required"
+    if isinstance(value, (tuple, list)):
+        return "default: " + " ".join(map(str, value))
+    if isinstance(value, dict):
+        return "default: " + json.dumps(value)
+    return f"default: {value}"
+
+
+def flag_name(path: str) -> str:
+    """``env.k_pos`` -> ``--env.k-pos``."""
+    return "--" + path.replace("_", "-")
+
+
+def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None = None, exclude=()) -> list[str]:
+    """Add one flag per field of dataclass ``cls`` (recursing into dataclass-typed fields).
+
+    Args:
+        parser: an ``argparse.ArgumentParser`` (or argument group).
+        cls: the dataclass.
+        prefix: dotted path of ``cls`` inside the root config ("" for the root).
+        aliases: {dotted field path: extra option strings}, e.g. ``{"env.world_count": ["--worlds"]}``.
+        exclude: dotted field paths that get no flag (set by the caller some other way).
+
+    Returns:
+        The dotted field paths that received flags.
+    """
+    aliases = aliases or {}
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    added: list[str] = []
+    group = parser
+    if prefix:
+        title = prefix.rstrip(".")
+        group = parser.add_argument_group(f"{title} ({cls.__name__})", (inspect.getdoc(cls) or "").split("\n")[0])
+    for f in dataclasses.fields(cls):
+        path = prefix + f.name
+        if path in exclude:
+            continue
+        tp, optional = _unwrap_optional(hints[f.name])
+        if dataclasses.is_dataclass(tp):
+            added += add_dataclass_arguments(parser, tp, path + ".", aliases, exclude)
+            continue
+        flag = flag_name(path)
+        help_text = docs.get(f.name, "")
+        help_text = f"{help_text} ({_default_text(f)})" if help_text else f"({_default_text(f)})"
+        help_text = help_text.replace("%", "%%")
+        kwargs = dict(dest=path.replace(".", _DEST_SEP), default=argparse.SUPPRESS, help=help_text)
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required:
+            kwargs["required"] = True
+        origin = typing.get_origin(tp)
+        if tp is bool and not optional:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        elif origin in (tuple, list):
+            args = typing.get_args(tp)
+            inner = args[0] if args else str
+            kwargs.update(nargs="+", type=_scalar_parser(inner, False, flag), metavar=inner.__name__.upper())
+        elif tp is dict or origin is dict:
+            kwargs.update(type=_parse_json_object, metavar="JSON")
+        elif tp in (int, float, str, bool):
+            kwargs.update(type=_scalar_parser(tp, optional, flag), metavar=tp.__name__.upper())
+        else:
+            raise TypeError(f"{cls.__name__}.{f.name}: no flag syntax for type {tp!r}")
+        group.add_argument(flag, *aliases.get(path, ()), **kwargs)
+        added.append(path)
+    return added
+
+
+def overrides_from_args(args: argparse.Namespace, paths) -> dict:
+    """The values the user gave, as a nested dict ``{"env": {"k_pos": 50.0}, "seed": 3}``."""
+    out: dict = {}
+    for path in paths:
+        dest = path.replace(".", _DEST_SEP)
+        if not hasattr(args, dest):
+            continue
+        node = out
+        *parents, leaf = path.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = getattr(args, dest)
+    return out
+
+
+def config_to_dict(cfg) -> dict:
+    """A dataclass as nested plain dicts (tuples as lists), fit for JSON and ``torch.load(weights_only=True)``."""
+
+    def plain(v):
+        if dataclasses.is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, (tuple, list)):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {str(k): plain(x) for k, x in v.items()}
+        return v
+
+    return plain(cfg)
+
+
+def config_from_dict(cls, values: dict | None = None, overrides: dict | None = None):
+    """Build dataclass ``cls`` from ``values`` (e.g. a saved config) updated by ``overrides``.
+
+    Nested dataclass fields take nested dicts; lists become tuples where the field is a tuple;
+    keys that ``cls`` does not have are ignored (configs saved by another version), missing keys
+    take the field defaults.
+    """
+    values, overrides = dict(values or {}), dict(overrides or {})
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        tp, _ = _unwrap_optional(hints[f.name])
+        if dataclasses.is_dataclass(tp):
+            if f.name in values or f.name in overrides:
+                kwargs[f.name] = config_from_dict(tp, values.get(f.name), overrides.get(f.name))
+            continue
+        if f.name in overrides:
+            v = overrides[f.name]
+        elif f.name in values:
+            v = values[f.name]
+        else:
+            continue
+        if typing.get_origin(tp) is tuple and isinstance(v, list):
+            v = tuple(v)
+        kwargs[f.name] = v
+    return cls(**kwargs)

@@ -1,0 +1,50 @@
+"""PPO settings. Each field's docstring (the string literal under it) becomes its ``--help`` text."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class PPOConfig:
+    """Proximal policy optimisation of a Gaussian policy with a fixed diagonal covariance (the paper's)."""
+
+    learning_rate: float = 4e-5
+    """Adam learning rate (the paper's 4e-5); the starting value when desired_kl is set"""
+    steps_per_env: int = 32
+    """policy steps collected from every world per iteration (rollout length)"""
+    epochs: int = 5
+    """passes over each rollout in the update"""
+    minibatches: int = 4
+    """minibatches per epoch (each holds steps_per_env * worlds / minibatches samples)"""
+    gamma: float = 0.99
+    """discount factor per policy step"""
+    lam: float = 0.95
+    """GAE lambda (bias/variance trade-off of the advantage estimate)"""
+    clip: float = 0.2
+    """PPO ratio clip epsilon of the surrogate objective"""
+    value_coef: float = 1.0
+    """weight of the value (critic) loss"""
+    max_grad_norm: float = 1.0
+    """gradient norm clip of each optimiser step"""
+    actor_hidden: tuple[int, ...] = (1024, 512)
+    """hidden layer widths of the actor MLP (ELU activations)"""
+    critic_hidden: tuple[int, ...] = (1024, 512)
+    """hidden layer widths of the critic MLP (ELU activations)"""
+    action_std: float = 0.05
+    """fixed standard deviation of every action dimension (the paper's fixed diagonal Sigma), action units"""
+    desired_kl: float | None = None
+    """when set, adapt the learning rate each minibatch to keep the policy KL near this value"""
+    normalize_obs: bool = True
+    """normalise observations with running mean and variance (clipped to +-5 standard deviations)"""
+
+    def __post_init__(self):
+        for name in ("steps_per_env", "epochs", "minibatches"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not self.action_std > 0:
+            raise ValueError(f"action_std must be positive, got {self.action_std}")
+        if self.desired_kl is not None and not self.desired_kl > 0:
+            raise ValueError(f"desired_kl must be positive or None, got {self.desired_kl}")
+        self.actor_hidden = tuple(int(h) for h in self.actor_hidden)
+        self.critic_hidden = tuple(int(h) for h in self.critic_hidden)
