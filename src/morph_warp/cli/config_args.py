@@ -8,8 +8,10 @@ the class body (the cleanrl convention), followed by its default.
 
 Value syntax by field type: ``int``/``float``/``str`` one value; ``bool`` a pair ``--x`` /
 ``--no-x``; ``X | None`` one value or ``none``; ``tuple[int, ...]`` one or more values; ``dict``
-a JSON object. Flags default to "not given" (``argparse.SUPPRESS``), so :func:`overrides_from_args`
-returns only what the user typed: a resumed run starts from its saved configs and applies those.
+a JSON object; ``field(metadata={"metavar": "PATH"})`` names a flag's value in the usage line.
+Flags default to "not given" (``argparse.SUPPRESS``), so :func:`overrides_from_args` returns only
+what the user typed (a resumed run starts from its saved configs and applies those), and
+``morph_warp.pipeline.config_dicts.config_from_dict`` builds the config from them.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ import dataclasses
 import inspect
 import json
 import textwrap
-import types
 import typing
 from functools import lru_cache
+
+from morph_warp.pipeline.config_dicts import unwrap_optional
 
 _DEST_SEP = "__"  # argparse dest of "env.k_pos" is "env__k_pos" (a valid attribute name)
 
@@ -48,16 +51,6 @@ def field_docs(cls) -> dict[str, str]:
                     and isinstance(nxt.value.value, str)):
                 docs[stmt.target.id] = " ".join(nxt.value.value.split())
     return docs
-
-
-def _unwrap_optional(tp):
-    """(inner type, accepts None) of ``X | None`` / ``Optional[X]``; other types unchanged."""
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1 and len(typing.get_args(tp)) == 2:
-            return args[0], True
-    return tp, False
 
 
 def _scalar_parser(tp, optional: bool, flag: str):
@@ -130,7 +123,7 @@ def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None 
         path = prefix + f.name
         if path in exclude:
             continue
-        tp, optional = _unwrap_optional(hints[f.name])
+        tp, optional = unwrap_optional(hints[f.name])
         if dataclasses.is_dataclass(tp):
             added += add_dataclass_arguments(parser, tp, path + ".", aliases, exclude)
             continue
@@ -155,6 +148,8 @@ def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None 
             kwargs.update(type=_scalar_parser(tp, optional, flag), metavar=tp.__name__.upper())
         else:
             raise TypeError(f"{cls.__name__}.{f.name}: no flag syntax for type {tp!r}")
+        if "metavar" in f.metadata:
+            kwargs["metavar"] = f.metadata["metavar"]
         group.add_argument(flag, *aliases.get(path, ()), **kwargs)
         added.append(path)
     return added
@@ -175,44 +170,35 @@ def overrides_from_args(args: argparse.Namespace, paths) -> dict:
     return out
 
 
-def config_to_dict(cfg) -> dict:
-    """A dataclass as nested plain dicts (tuples as lists), fit for JSON and ``torch.load(weights_only=True)``."""
+class _DeferredParser(argparse.ArgumentParser):
+    """An argument parser whose arguments are added by a callback on first use (parsing or help)."""
 
-    def plain(v):
-        if dataclasses.is_dataclass(v):
-            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
-        if isinstance(v, (tuple, list)):
-            return [plain(x) for x in v]
-        if isinstance(v, dict):
-            return {str(k): plain(x) for k, x in v.items()}
-        return v
+    _populate = None
 
-    return plain(cfg)
+    def _ensure_populated(self) -> None:
+        populate, self._populate = self._populate, None
+        if populate is not None:
+            populate(self)
+
+    def parse_known_args(self, args=None, namespace=None):
+        self._ensure_populated()
+        return super().parse_known_args(args, namespace)
+
+    def format_usage(self):
+        self._ensure_populated()
+        return super().format_usage()
+
+    def format_help(self):
+        self._ensure_populated()
+        return super().format_help()
 
 
-def config_from_dict(cls, values: dict | None = None, overrides: dict | None = None):
-    """Build dataclass ``cls`` from ``values`` (e.g. a saved config) updated by ``overrides``.
+def defer_arguments(parser: argparse.ArgumentParser, populate) -> None:
+    """Call ``populate(parser)`` only when ``parser`` first parses or prints help.
 
-    Nested dataclass fields take nested dicts; lists become tuples where the field is a tuple;
-    keys that ``cls`` does not have are ignored (configs saved by another version), missing keys
-    take the field defaults.
+    A subcommand whose flags come from config classes in modules that import torch, Warp or Newton
+    uses this so that building the ``morph-warp`` parser (``morph-warp --help``, other commands)
+    does not import them.
     """
-    values, overrides = dict(values or {}), dict(overrides or {})
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        tp, _ = _unwrap_optional(hints[f.name])
-        if dataclasses.is_dataclass(tp):
-            if f.name in values or f.name in overrides:
-                kwargs[f.name] = config_from_dict(tp, values.get(f.name), overrides.get(f.name))
-            continue
-        if f.name in overrides:
-            v = overrides[f.name]
-        elif f.name in values:
-            v = values[f.name]
-        else:
-            continue
-        if typing.get_origin(tp) is tuple and isinstance(v, list):
-            v = tuple(v)
-        kwargs[f.name] = v
-    return cls(**kwargs)
+    parser.__class__ = type("Deferred" + type(parser).__name__, (_DeferredParser, type(parser)), {})
+    parser._populate = populate

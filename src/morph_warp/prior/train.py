@@ -28,6 +28,8 @@ class VAEConfig:
     """size of the VAE's latent code"""
     hidden: tuple[int, ...] = (512, 256)
     """encoder hidden layer widths (the decoder uses them reversed)"""
+    min_steps: int = 1000
+    """at least this many Adam steps in all: a small set of deltas gets more epochs (0: exactly ``epochs``)"""
 
 
 def train_vae(deltas, cfg: VAEConfig, device="cpu", seed: int = 0) -> tuple[MotionVAE, list[dict]]:
@@ -52,7 +54,7 @@ def train_vae(deltas, cfg: VAEConfig, device="cpu", seed: int = 0) -> tuple[Moti
         raise ValueError(f"deltas must be (M >= 1, D >= 1), got {tuple(x.shape)}")
     if not torch.isfinite(x).all():
         raise ValueError("deltas contain NaN or Inf")
-    if cfg.epochs < 0 or cfg.batch_size < 1 or cfg.learning_rate <= 0 or cfg.beta < 0:
+    if cfg.epochs < 0 or cfg.min_steps < 0 or cfg.batch_size < 1 or cfg.learning_rate <= 0 or cfg.beta < 0:
         raise ValueError(f"bad VAEConfig: {cfg}")
     device = torch.device(device)
     x = x.to(device)
@@ -68,7 +70,9 @@ def train_vae(deltas, cfg: VAEConfig, device="cpu", seed: int = 0) -> tuple[Moti
         m, bs = x.shape[0], min(cfg.batch_size, x.shape[0])
         steps = 0
         vae.train()
-        for epoch in range(1, cfg.epochs + 1):
+        per_epoch = math.ceil(m / bs)
+        epochs = max(cfg.epochs, math.ceil(cfg.min_steps / per_epoch)) if cfg.epochs > 0 else 0
+        for epoch in range(1, epochs + 1):
             start = time.perf_counter()
             order = torch.randperm(m, generator=gen).to(device)
             sums = {"loss": 0.0, "recon_loss": 0.0, "kl": 0.0}

@@ -12,10 +12,11 @@ class RunningNormalizer(nn.Module):
     Buffers (float64, on the module's device): ``mean`` (dim,), ``var`` (dim,) the population
     variance (numpy's ``var`` with ddof=0), ``count`` () the number of samples seen. Before the first
     update the normaliser is the identity (mean 0, var 1). ``forward`` returns
-    clamp((x - mean) / sqrt(var + eps), -clip, clip) in x's dtype.
+    clamp((x - mean) / sqrt(var + eps), -clip, clip) in x's dtype; the default eps = 1e-4 floors the
+    scale at 0.01 input units, so features that barely vary (float noise) are not blown up to +-clip.
     """
 
-    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-8):
+    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-4):
         super().__init__()
         self.dim, self.clip, self.eps = int(dim), float(clip), float(eps)
         self.register_buffer("mean", torch.zeros(self.dim, dtype=torch.float64))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.distributions import Normal, kl_divergence
 
 from morph_warp.rl.config import PPOConfig
 from morph_warp.rl.models import ActorCritic
@@ -30,22 +31,23 @@ class PPO:
         """Loss terms of one minibatch (scalar tensors; ``loss`` carries the gradient).
 
         Returns ``loss`` = surrogate_loss + value_coef * value_loss, ``surrogate_loss`` (negated clipped
-        objective), ``value_loss`` (mean squared error to the returns), ``approx_kl`` (the estimator
-        mean((r - 1) - log r) of KL(old || new), r the probability ratio) and ``clip_fraction``
-        (share of samples with |r - 1| > clip).
+        objective), ``value_loss`` (mean squared error to the returns), ``approx_kl`` (mean over the
+        batch's states of the exact KL(old || new) of the two Gaussians, from the stored means; summed
+        over action dimensions) and ``clip_fraction`` (share of samples with |r - 1| > clip, r the
+        probability ratio new / old).
         """
         cfg = self.cfg
         dist = self.actor_critic.distribution(batch.obs)
         log_probs = dist.log_prob(batch.actions).sum(-1)
         values = self.actor_critic.value(batch.obs)
-        log_ratio = log_probs - batch.log_probs
-        ratio = torch.exp(log_ratio)
+        ratio = torch.exp(log_probs - batch.log_probs)
         unclipped = ratio * batch.advantages
         clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * batch.advantages
         surrogate_loss = -torch.minimum(unclipped, clipped).mean()
         value_loss = (batch.returns - values).square().mean()
         with torch.no_grad():
-            approx_kl = ((ratio - 1.0) - log_ratio).mean()
+            old = Normal(batch.means, self.actor_critic.std.expand_as(batch.means), validate_args=False)
+            approx_kl = kl_divergence(old, dist).sum(-1).mean()
             clip_fraction = ((ratio - 1.0).abs() > cfg.clip).float().mean()
         return {"loss": surrogate_loss + cfg.value_coef * value_loss, "surrogate_loss": surrogate_loss,
                 "value_loss": value_loss, "approx_kl": approx_kl, "clip_fraction": clip_fraction}

@@ -69,7 +69,7 @@ class OnPolicyRunner:
     def _collect(self) -> torch.Tensor:
         """Fill the storage with ``steps_per_env`` steps; returns per-iteration sums (see ``run_iteration``)."""
         env, cfg, dev, st = self.env, self.cfg, self.device, self.storage
-        k_env, k_all = len(env.term_names), len(self.reward_names)
+        k_all = len(self.reward_names)
         # sums: [terms..., extras..., total, mpjpe, ended, ended_return, ended_length, ended_truncated]
         sums = torch.zeros(k_all + 6, device=dev, dtype=torch.float64)
         st.clear()
@@ -78,7 +78,9 @@ class OnPolicyRunner:
             if self.normalizer is not None:
                 self.normalizer.update(obs_before)
             obs_n = self.normalize(obs_before)
-            actions, log_probs = self.actor_critic.act(obs_n)
+            dist = self.actor_critic.distribution(obs_n)
+            actions = dist.sample()
+            log_probs = dist.log_prob(actions).sum(-1)
             values = self.actor_critic.value(obs_n)
             env.step(actions.to(env.actions.device))
             done = env.done.to(dev).float()
@@ -96,7 +98,7 @@ class OnPolicyRunner:
                 total.mean(), env.mpjpe.to(dev).float().mean(), done.sum(), (self._episode_return * done).sum(),
                 (ended_length * done).sum(), (truncated * done).sum()]).double()
             self._episode_return *= 1.0 - done
-            st.add(obs_n, actions, log_probs, values, total + cfg.gamma * values * truncated, done)
+            st.add(obs_n, actions, log_probs, values, total + cfg.gamma * values * truncated, done, dist.mean)
         st.compute_returns(self.actor_critic.value(self.normalize(env.obs)), cfg.gamma, cfg.lam)
         return sums
 

@@ -20,6 +20,8 @@ class Batch:
     """(B, act_dim) sampled actions"""
     log_probs: torch.Tensor
     """(B,) log-probabilities of the actions under the collecting policy"""
+    means: torch.Tensor
+    """(B, act_dim) mean actions of the collecting policy"""
     values: torch.Tensor
     """(B,) critic values at collection time"""
     advantages: torch.Tensor
@@ -31,7 +33,7 @@ class Batch:
 class RolloutStorage:
     """``steps`` transitions of ``N`` worlds, preallocated on ``device``.
 
-    Tensors (T = steps): obs (T, N, obs_dim), actions (T, N, act_dim), log_probs, values, rewards,
+    Tensors (T = steps): obs (T, N, obs_dim), actions and means (T, N, act_dim), log_probs, values, rewards,
     dones, advantages, returns (T, N), all float32. ``add`` fills one step; when full,
     ``compute_returns`` runs GAE and ``minibatches`` yields shuffled ``Batch`` es; ``clear`` starts over.
     """
@@ -46,6 +48,7 @@ class RolloutStorage:
         self.obs = z(self.steps, self.N, self.obs_dim)
         self.actions = z(self.steps, self.N, self.act_dim)
         self.log_probs = z(self.steps, self.N)
+        self.means = z(self.steps, self.N, self.act_dim)
         self.values = z(self.steps, self.N)
         self.rewards = z(self.steps, self.N)
         self.dones = z(self.steps, self.N)
@@ -62,8 +65,9 @@ class RolloutStorage:
         self.step = 0
 
     def add(self, obs: torch.Tensor, actions: torch.Tensor, log_probs: torch.Tensor, values: torch.Tensor,
-            rewards: torch.Tensor, dones: torch.Tensor) -> None:
-        """Store one step: obs (N, obs_dim), actions (N, act_dim), log_probs, values, rewards, dones (N,)."""
+            rewards: torch.Tensor, dones: torch.Tensor, means: torch.Tensor) -> None:
+        """Store one step: obs (N, obs_dim), actions (N, act_dim), log_probs, values, rewards, dones (N,),
+        means (N, act_dim) the policy's mean actions (for the exact KL of the update)."""
         if self.step >= self.steps:
             raise RuntimeError(f"rollout storage is full ({self.steps} steps); call clear() first")
         t = self.step
@@ -73,6 +77,7 @@ class RolloutStorage:
         self.values[t].copy_(values)
         self.rewards[t].copy_(rewards)
         self.dones[t].copy_(dones)
+        self.means[t].copy_(means)
         self.step += 1
 
     def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
@@ -93,6 +98,7 @@ class RolloutStorage:
         if size < 1:
             raise ValueError(f"{count} minibatches of a {total}-sample rollout")
         flat = (self.obs.view(total, self.obs_dim), self.actions.view(total, self.act_dim), self.log_probs.view(total),
+                self.means.view(total, self.act_dim),
                 self.values.view(total), self.advantages.view(total), self.returns.view(total))
         for _ in range(epochs):
             order = torch.randperm(total, device=self.device)

@@ -1,0 +1,68 @@
+"""Training curves as a PNG (matplotlib's Agg renderer; no display, no pyplot global state)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from morph_warp.atomic import atomic_path
+
+# (history key or key prefix, panel title, y label)
+PANELS = (
+    ("reward/", "reward terms (unweighted mean per step)", "reward"),
+    ("success_rate", "success rate (episodes ended by reaching the clip's end)", "share"),
+    ("mpjpe_mm", "MPJPE", "mm"),
+    ("steps_per_s", "throughput", "env steps / s"),
+)
+
+
+def _series(history: list[dict], key: str) -> tuple[list[float], list[float]]:
+    """(env steps, values) of ``key`` over the iterations that have a finite value of it."""
+    xs, ys = [], []
+    for row in history:
+        v = row.get(key)
+        if isinstance(v, (int, float)) and math.isfinite(v):
+            xs.append(float(row["env_steps"]))
+            ys.append(float(v))
+    return xs, ys
+
+
+def plot_curves(history: list[dict], path) -> Path:
+    """Draw reward terms, success rate, MPJPE and throughput against env steps; write ``path`` atomically.
+
+    Args:
+        history: one dict per iteration with ``env_steps`` and the runner's stats (``reward/<term>``,
+            ``success_rate`` in [0, 1], ``mpjpe_mm``, ``steps_per_s``); missing or non-finite values are
+            skipped (``success_rate`` is NaN in iterations where no episode ended).
+        path: the PNG file to write.
+
+    Returns:
+        ``path`` as a Path.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if not history:
+        raise ValueError("no training history to plot")
+    fig = Figure(figsize=(12, 8), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2).ravel()
+    reward_keys = sorted({k for row in history for k in row if k.startswith("reward/")})
+    for ax, (key, title, ylabel) in zip(axes, PANELS):
+        keys = reward_keys if key.endswith("/") else [key]
+        for k in keys:
+            xs, ys = _series(history, k)
+            if xs:
+                ax.plot(xs, ys, marker="." if len(xs) < 30 else None, label=k.removeprefix("reward/"))
+        if len(keys) > 1:
+            ax.legend(fontsize="small", ncol=2)
+        ax.set_title(title, fontsize="medium")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    last = history[-1]
+    fig.suptitle(f"morph-warp train: {int(last.get('iteration', len(history)))} iterations, {int(last['env_steps'])} env steps")
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path

@@ -1,0 +1,391 @@
+"""Stage 1 of the Morph method: train the motion imitation policy (Motion Physics Refinement).
+
+Flow of :func:`train`:
+  read the motion files -> preprocess each clip (paper's Alg. 1: tilt correction, frame 0 onto the
+  floor) -> reference clips at the policy rate -> Motion VAE trained on the reference's consecutive
+  pose-feature differences (loaded instead on ``--resume``), then frozen -> ``ImitationEnv`` ->
+  ``OnPolicyRunner`` (PPO) with the prior reward ``w_prior * (1 - sigmoid(err))`` added to the env's
+  reward -> iterations until ``iterations`` (total) or ``minutes`` (this run) or Ctrl-C.
+
+Outputs in ``out``: ``checkpoint.pt`` (every ``checkpoint_every`` iterations, on Ctrl-C/SIGTERM
+and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
+:mod:`morph_warp.pipeline.checkpoint`), ``history.jsonl`` (one JSON object per iteration, the
+runner's statistics plus ``weight_min``/``weight_max`` of the hard-negative weights and
+``elapsed_s``; continued on resume), and at the end ``curves.png`` and ``metrics.json``. With
+``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from morph_warp.errors import InputError
+from morph_warp.prior.train import VAEConfig
+from morph_warp.rl.config import PPOConfig
+from morph_warp.sim.env import EnvConfig
+
+# TrainConfig fields that describe this invocation, never taken from a resumed checkpoint
+RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "rerun", "format", "fps")
+
+
+@dataclass
+class TrainConfig:
+    """Stage 1 training settings (the imitation policy and its Motion VAE prior)."""
+
+    motions: tuple[str, ...] = field(metadata={"metavar": "PATH"})
+    """motion files or directories (any supported format; directories are searched for .npy, .npz, .bvh)"""
+    out: str = field(metadata={"metavar": "DIR"})
+    """output directory: checkpoint.pt, checkpoint.prev.pt, history.jsonl, curves.png, metrics.json"""
+    device: str = "cpu"
+    """device of the simulation and the learning: cpu, cuda, cuda:N"""
+    iterations: int | None = None
+    """stop when the run has done this many PPO iterations in all (iterations before --resume count)"""
+    minutes: float | None = None
+    """stop after this many minutes of training in this invocation (with --iterations: whichever comes first)"""
+    resume: bool = False
+    """continue from OUT/checkpoint.pt: its configs are used, and the config flags given now override them"""
+    rerun: str | None = field(default=None, metadata={"metavar": "FILE.rrd"})
+    """at the end, record rollouts of the trained policy (reference and simulated skeletons, contacts, rewards) to this .rrd file"""
+    seed: int = 0
+    """seeds the clip sampling, the network initialisation, the action noise and the VAE"""
+    checkpoint_every: int = 50
+    """write OUT/checkpoint.pt every this many iterations (also on Ctrl-C and at the end)"""
+    w_prior: float = 0.1
+    """weight of the Motion VAE prior reward 1 - sigmoid(err) added to the env reward each step (0 turns the prior off)"""
+    format: str | None = None
+    """input format, overriding auto-detection: humanml3d, mdm, features263, amass, ours, bvh"""
+    fps: float | None = None
+    """frame rate of the input, overriding the file's own (HumanML3D/MDM files carry none: 20 is assumed)"""
+    max_tilt_deg: float = 10.0
+    """preprocessing (paper's Alg. 1): a clip whose first frame leans more than this is rotated upright (degrees)"""
+    rerun_worlds: int = 2
+    """worlds recorded to --rerun"""
+    rerun_steps: int = 150
+    """policy steps recorded per world to --rerun (150 = 5 s at 30 Hz)"""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    vae: VAEConfig = field(default_factory=VAEConfig)
+
+
+def resolve_config(overrides: dict) -> TrainConfig:
+    """The TrainConfig of a run from the values given on the command line (a nested dict).
+
+    Without ``resume`` the given values are applied over the defaults. With ``resume`` they are
+    applied over the configs saved in ``out``'s checkpoint, except the invocation fields
+    (:data:`RUN_FIELDS`), which never come from the checkpoint.
+
+    Raises:
+        InputError: no readable checkpoint to resume from, or a value the configs refuse.
+    """
+    from morph_warp.pipeline.config_dicts import config_from_dict
+
+    base = None
+    if overrides.get("resume"):
+        checkpoint, _ = _resume_checkpoint(Path(overrides["out"]))
+        base = {k: v for k, v in checkpoint["config"].items() if k not in RUN_FIELDS}
+    try:
+        return config_from_dict(TrainConfig, base, overrides)
+    except (TypeError, ValueError) as err:
+        raise InputError(None, f"bad configuration: {err}") from None
+
+
+def _resume_checkpoint(out: Path) -> tuple[dict, Path]:
+    from morph_warp.pipeline.checkpoint import CHECKPOINT_NAME, load_latest
+
+    try:
+        return load_latest(out)
+    except FileNotFoundError:
+        raise InputError(out / CHECKPOINT_NAME, "no checkpoint to resume from") from None
+    except ValueError as err:
+        raise InputError(out, f"no readable checkpoint: {err}") from None
+
+
+def _check(cfg: TrainConfig) -> None:
+    """Refuse unusable settings before anything is read or written."""
+    from morph_warp.pipeline.checkpoint import CHECKPOINT_NAME
+    from morph_warp.sim.pd_gains import PD_GAIN_TABLES
+
+    if not cfg.motions:
+        raise InputError("--motions", "no motion files given")
+    if cfg.iterations is None and cfg.minutes is None:
+        raise InputError("--iterations", "give --iterations N and/or --minutes M")
+    if cfg.iterations is not None and cfg.iterations < 0:
+        raise InputError("--iterations", f"must be >= 0, got {cfg.iterations}")
+    if cfg.minutes is not None and not cfg.minutes > 0:
+        raise InputError("--minutes", f"must be > 0, got {cfg.minutes}")
+    for name in ("checkpoint_every", "rerun_worlds", "rerun_steps"):
+        if getattr(cfg, name) < 1:
+            raise InputError("--" + name.replace("_", "-"), f"must be >= 1, got {getattr(cfg, name)}")
+    if cfg.seed < 0:
+        raise InputError("--seed", f"must be >= 0, got {cfg.seed}")
+    if not cfg.w_prior >= 0:
+        raise InputError("--w-prior", f"must be >= 0, got {cfg.w_prior}")
+    if cfg.env.world_count < 1:
+        raise InputError("--worlds", f"must be >= 1, got {cfg.env.world_count}")
+    if cfg.env.action_mode not in ("residual", "absolute"):
+        raise InputError("--env.action-mode", f"expected residual or absolute, got {cfg.env.action_mode!r}")
+    if cfg.env.gains not in PD_GAIN_TABLES:
+        raise InputError("--env.gains", f"expected one of {', '.join(sorted(PD_GAIN_TABLES))}, got {cfg.env.gains!r}")
+    try:
+        cfg.env.solver_steps_per_control
+    except ValueError as err:
+        raise InputError("--env.physics-hz", str(err)) from None
+    if cfg.rerun is not None and Path(cfg.rerun).suffix != ".rrd":
+        raise InputError(cfg.rerun, "the --rerun recording must be a .rrd file")
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "--out exists and is not a directory")
+    if not cfg.resume and (out / CHECKPOINT_NAME).exists():
+        raise InputError(out / CHECKPOINT_NAME, "exists: pass --resume to continue that run, or choose another --out")
+    _check_device(cfg.device)
+
+
+def _check_device(device: str) -> None:
+    import torch
+    import warp as wp
+
+    try:
+        torch.device(device)
+        wp.get_device(device)
+    except (RuntimeError, ValueError) as err:
+        raise InputError("--device", str(err).split("\n")[0]) from None
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError("--device", "this torch build has no CUDA")
+
+
+def load_motions(paths, format: str | None = None, fps: float | None = None, max_tilt_deg: float = 10.0) -> list:
+    """Read every clip of the motion files ``paths`` and preprocess it (``morph_warp.motion.preprocess``).
+
+    Returns:
+        list of preprocessed ``Motion`` clips. Raises InputError for unreadable files.
+    """
+    from morph_warp.motion.formats import read_motions
+    from morph_warp.motion.preprocess import preprocess
+
+    clips = []
+    for path in paths:
+        for clip in read_motions(path, format=format, fps=fps):
+            clips.append(preprocess(clip, max_tilt_deg=max_tilt_deg)[0])
+    if not clips:
+        raise InputError("--motions", "the files hold no clips")
+    return clips
+
+
+def _json_safe(row: dict) -> dict:
+    """NaN/inf (e.g. a success rate with no ended episode) as null, so every line is strict JSON."""
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+
+
+def _restart_history(path: Path, upto: int | None) -> list[dict]:
+    """Keep the history rows of iterations <= ``upto`` (all gone when None); returns them.
+
+    Rows written after the checkpoint a resumed run starts from, and a last line cut short by a
+    killed process, are dropped, so the history continues exactly from the checkpoint.
+    """
+    from morph_warp.atomic import write_text_atomic
+
+    rows = []
+    if upto is not None and path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(row, dict) and int(row.get("iteration", 0)) <= upto:
+                rows.append(row)
+    write_text_atomic(path, "".join(json.dumps(r) + "\n" for r in rows))
+    return rows
+
+
+def _fmt(v, spec: str) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def format_progress(stats: dict, reward_names, target: int | None) -> str:
+    """One progress line: iteration, env steps/s, each reward term, success, MPJPE, weight spread, KL, clip fraction."""
+    it = f"it {stats['iteration']}" + (f"/{target}" if target is not None else "")
+    rewards = " ".join(f"{n} {_fmt(stats.get(f'reward/{n}'), '.3g')}" for n in (*reward_names, "total"))
+    succ = stats.get("success_rate")
+    return (f"{it} | {_fmt(stats['steps_per_s'], ',.0f')} steps/s | {rewards} | "
+            f"success {_fmt(None if succ is None else 100.0 * succ, '.0f')}% | mpjpe {_fmt(stats['mpjpe_mm'], '.1f')} mm | "
+            f"weights {_fmt(stats['weight_min'], '.3g')}-{_fmt(stats['weight_max'], '.3g')} | "
+            f"kl {_fmt(stats.get('approx_kl'), '.2e')} | clipfrac {_fmt(stats.get('clip_fraction'), '.3f')}")
+
+
+class _StopRequest:
+    """Turns the first SIGINT/SIGTERM into a request to stop after the current iteration; a second SIGINT aborts."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = {}
+
+    def _handle(self, signum, frame):
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(f"\n{signal.Signals(signum).name}: stopping after this iteration and writing a checkpoint "
+              "(Ctrl-C again to abort without one)", file=sys.stderr, flush=True)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        return False
+
+
+def _mean_last(history: list[dict], key: str, n: int = 10) -> float | None:
+    vals = [r[key] for r in history[-n:] if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
+    return sum(vals) / len(vals) if vals else None
+
+
+def train(cfg: TrainConfig, log=print) -> dict:
+    """Run stage 1 training as the module docstring describes.
+
+    Args:
+        cfg: the resolved settings (:func:`resolve_config` for a resumed run).
+        log: where progress lines go (one per iteration).
+
+    Returns:
+        dict with ``iteration``, ``env_steps``, ``interrupted`` (stopped by a signal), ``checkpoint``
+        (path), ``metrics`` (what ``metrics.json`` holds).
+
+    Raises:
+        InputError: unusable settings or input files; nothing has been written then.
+    """
+    import numpy as np
+    import torch
+    import warp as wp
+
+    from morph_warp.pipeline.checkpoint import FORMAT, FORMAT_VERSION, package_versions, save_checkpoint
+    from morph_warp.pipeline.config_dicts import config_to_dict
+    from morph_warp.pipeline.curves import plot_curves
+    from morph_warp.prior import MotionVAE, PriorReward, train_vae
+    from morph_warp.rl.runner import OnPolicyRunner
+    from morph_warp.sim.env import ImitationEnv
+    from morph_warp.sim.features import pose_feature_slice, reference_feature_deltas
+    from morph_warp.sim.reference import build_reference
+
+    _check(cfg)
+    out = Path(cfg.out)
+    checkpoint, checkpoint_path = _resume_checkpoint(out) if cfg.resume else (None, None)
+    motions = load_motions(cfg.motions, cfg.format, cfg.fps, cfg.max_tilt_deg)
+    try:
+        reference = build_reference(motions, cfg.env.control_hz)
+    except ValueError as err:
+        raise InputError("--motions", str(err)) from None
+    log(f"{reference.clip_count} clips, {reference.frame_count} frames at {reference.fps:g} Hz")
+
+    # ---- from here on, files are written
+    wp.config.enable_backward = False
+    out.mkdir(parents=True, exist_ok=True)
+    start_iteration = int(checkpoint["iteration"]) if checkpoint else 0
+    history = _restart_history(out / "history.jsonl", start_iteration if checkpoint else None)
+
+    deltas = reference_feature_deltas(reference)
+    if checkpoint:
+        vae = MotionVAE.from_state_dict(checkpoint["vae"]["state_dict"])
+        vae_history = list(checkpoint["vae"].get("history", []))
+        log(f"resuming from {checkpoint_path} at iteration {start_iteration}; Motion VAE loaded")
+    else:
+        vae, vae_history = train_vae(deltas, cfg.vae, device=cfg.device, seed=cfg.seed)
+        if vae_history:
+            last = vae_history[-1]
+            log(f"Motion VAE: {len(vae_history)} epochs on {deltas.shape[0]} deltas, loss {last['loss']:.4g} "
+                f"(recon {last['recon_loss']:.4g}, kl {last['kl']:.4g})")
+
+    # distinct sampling and noise streams for every (seed, resumed-at iteration)
+    run_seed = cfg.seed + start_iteration
+    env_cfg = dataclasses.replace(cfg.env, seed=run_seed % 200_000)
+    env = ImitationEnv(reference, env_cfg, device=cfg.device)
+    if checkpoint:
+        saved = checkpoint["env"]
+        if list(saved["clip_names"]) == list(reference.names):
+            env.weights.copy_(saved["weights"].to(env.weights.device))
+        else:
+            log("the clips differ from the checkpoint's: hard-negative weights start again at 1")
+    extra = []
+    if cfg.w_prior > 0:
+        extra.append(("prior", cfg.w_prior, PriorReward(vae, pose_feature_slice(env.body_count))))
+    torch.manual_seed(run_seed)
+    runner = OnPolicyRunner(env, cfg.ppo, extra_rewards=extra)
+    if checkpoint:
+        runner.load_state_dict(checkpoint["runner"])
+
+    def payload() -> dict:
+        return {
+            "format": FORMAT, "format_version": FORMAT_VERSION,
+            "iteration": runner.iteration, "env_steps": runner.env_steps, "seed": cfg.seed,
+            "runner": runner.state_dict(),
+            "vae": {"state_dict": vae.state_dict(), "config": config_to_dict(cfg.vae), "history": vae_history},
+            "env": {"weights": env.weights, "clip_names": list(reference.names)},
+            "config": config_to_dict(cfg),
+            "versions": package_versions(),
+        }
+
+    ckpt_path = out / "checkpoint.pt"
+    saved_at = start_iteration if checkpoint else None
+    started = time.perf_counter()
+    deadline = None if cfg.minutes is None else started + 60.0 * cfg.minutes
+    interrupted = False
+    with open(out / "history.jsonl", "a") as hist_file, _StopRequest() as stop:
+        while cfg.iterations is None or runner.iteration < cfg.iterations:
+            stats = runner.run_iteration()
+            w = env.weights
+            stats["weight_min"], stats["weight_max"] = float(w.min()), float(w.max())
+            stats["elapsed_s"] = time.perf_counter() - started
+            row = _json_safe(stats)
+            history.append(row)
+            hist_file.write(json.dumps(row) + "\n")
+            hist_file.flush()
+            log(format_progress(row, runner.reward_names, cfg.iterations))
+            if runner.iteration % cfg.checkpoint_every == 0:
+                save_checkpoint(out, payload())
+                saved_at = runner.iteration
+            if stop.requested:
+                interrupted = True
+                break
+            if deadline is not None and time.perf_counter() >= deadline:
+                break
+        if saved_at != runner.iteration:
+            save_checkpoint(out, payload())
+    wall = time.perf_counter() - started
+
+    weights = env.weights.detach().cpu().numpy()
+    metrics = {
+        "iteration": runner.iteration, "env_steps": runner.env_steps, "wall_s_this_run": wall,
+        "iterations_this_run": runner.iteration - start_iteration, "interrupted": interrupted,
+        "clips": reference.clip_count, "worlds": env.world_count, "device": cfg.device,
+        "last": history[-1] if history else None,
+        "mean_last_10": {k: _mean_last(history, k) for k in
+                         ("success_rate", "mpjpe_mm", "reward/total", "episode_length", "steps_per_s", "approx_kl", "clip_fraction")},
+        "hard_negative_weights": {"min": float(weights.min()), "max": float(weights.max()), "mean": float(np.mean(weights))},
+        "checkpoint": str(ckpt_path),
+    }
+    from morph_warp.atomic import write_text_atomic
+
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    if history:
+        plot_curves(history, out / "curves.png")
+    log(f"wrote {ckpt_path}, {out / 'metrics.json'}" + (f", {out / 'curves.png'}" if history else ""))
+    if cfg.rerun is not None:
+        from morph_warp.pipeline.recording import trace_rollout, write_rrd
+
+        worlds = range(min(cfg.rerun_worlds, env.world_count))
+        trace = trace_rollout(env, runner.act_inference, cfg.rerun_steps, worlds, extra_rewards=runner.extra_rewards)
+        write_rrd(trace, cfg.rerun)
+        log(f"wrote {cfg.rerun} ({len(worlds)} worlds x {cfg.rerun_steps} steps)")
+    return {"iteration": runner.iteration, "env_steps": runner.env_steps, "interrupted": interrupted,
+            "checkpoint": str(ckpt_path), "metrics": metrics}
