@@ -33,8 +33,10 @@ class PPOConfig:
     """hidden layer widths of the critic MLP (ELU activations)"""
     action_std: float = 0.05
     """fixed standard deviation of every action dimension (the paper's fixed diagonal Sigma), action units"""
-    desired_kl: float | None = None
-    """when set, adapt the learning rate each minibatch to keep the policy KL near this value"""
+    desired_kl: float | None = 0.01
+    """when set, adapt the learning rate each minibatch to keep the policy KL near this value (None: fixed lr).
+    With the fixed std 0.05 on 69 actions a fixed lr 4e-5 moved the policy by 8-12 nats per update (clip fraction 0.9)
+    in a 4-world CPU smoke run; rsl_rl's adaptive rule keeps it near 0.01"""
     normalize_obs: bool = True
     """normalise observations with running mean and variance (clipped to +-5 standard deviations)"""
 
