@@ -47,11 +47,31 @@ def apply_actions_kernel(
 
 @wp.kernel
 def advance_frame_kernel(
+    clip_last: wp.array[wp.int32],
     # outputs
     frame: wp.array[wp.int32],
 ):
+    """Next frame, held at the clip's last frame (a world that is not reset stays truncated there)."""
     w = wp.tid()
-    frame[w] = frame[w] + 1
+    frame[w] = wp.min(frame[w] + 1, clip_last[w])
+
+
+@wp.kernel
+def assign_clips_kernel(
+    clips: wp.array[wp.int32],
+    clip_start: wp.array[wp.int32],
+    clip_length: wp.array[wp.int32],
+    # outputs
+    world_clip: wp.array[wp.int32],
+    frame: wp.array[wp.int32],
+    clip_last: wp.array[wp.int32],
+):
+    """World w starts clip clips[w] at its first frame."""
+    w = wp.tid()
+    c = clips[w]
+    world_clip[w] = c
+    frame[w] = clip_start[c]
+    clip_last[w] = clip_start[c] + clip_length[c] - 1
 
 
 @wp.kernel

@@ -91,3 +91,16 @@ def test_pose_features_match_the_observation_slice(env):
     q = env.state.body_q.numpy().reshape(4, 24, 7)
     feats = pose_features_numpy(q[..., :3], q[..., 3:])
     np.testing.assert_allclose(env.obs[:, pose_feature_slice(24)].numpy(), feats, atol=1e-5)
+
+
+def test_start_clips_without_auto_reset_holds_at_the_clip_end():
+    clips = [standing_clip(frames=6), standing_clip(frames=12)]
+    e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=2, auto_reset=False, hard_negative=False), device="cpu")
+    e.start_clips(np.array([1, 0]))
+    starts = e.reference.clip_start
+    assert e.world_clip.tolist() == [1, 0] and e.frame.tolist() == [int(starts[1]), int(starts[0])]
+    for _ in range(8):
+        e.step(torch.zeros(2, 69))
+    # world 1 (6 frames) reached its end on step 5 and stays there, truncated, without a reset
+    assert e.frame.tolist() == [int(starts[1]) + 8, int(starts[0]) + 5]
+    assert e.truncated.tolist() == [0, 1] and e.world_clip.tolist() == [1, 0]

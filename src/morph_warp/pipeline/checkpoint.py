@@ -114,6 +114,15 @@ def save_checkpoint(directory, payload: dict) -> Path:
     return path
 
 
+def remove_stale_temporaries(directory) -> list[Path]:
+    """Delete temporary checkpoint files a killed process left in ``directory``; returns them."""
+    stale = [p for name in (CHECKPOINT_NAME, PREVIOUS_NAME) for p in Path(directory).glob(f".{name}.*") if p.is_file()]
+    for p in stale:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+    return stale
+
+
 def load_checkpoint(path) -> dict:
     """Read a checkpoint file onto the CPU with ``weights_only=True``; checks its format tag.
 

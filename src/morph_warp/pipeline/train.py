@@ -150,11 +150,12 @@ def _check(cfg: TrainConfig) -> None:
 
 def _check_device(device: str) -> None:
     import torch
-    import warp as wp
+
+    from morph_warp.kernels.runtime import warp_device
 
     try:
         torch.device(device)
-        wp.get_device(device)
+        warp_device(device)
     except (RuntimeError, ValueError) as err:
         raise InputError("--device", str(err).split("\n")[0]) from None
     if device.startswith("cuda") and not torch.cuda.is_available():
@@ -269,7 +270,9 @@ def train(cfg: TrainConfig, log=print) -> dict:
     import torch
     import warp as wp
 
-    from morph_warp.pipeline.checkpoint import FORMAT, FORMAT_VERSION, package_versions, save_checkpoint
+    from morph_warp.atomic import write_text_atomic
+    from morph_warp.pipeline.checkpoint import (FORMAT, FORMAT_VERSION, package_versions, remove_stale_temporaries,
+                                                save_checkpoint)
     from morph_warp.pipeline.config_dicts import config_to_dict
     from morph_warp.pipeline.curves import plot_curves
     from morph_warp.prior import MotionVAE, PriorReward, train_vae
@@ -291,6 +294,7 @@ def train(cfg: TrainConfig, log=print) -> dict:
     # ---- from here on, files are written
     wp.config.enable_backward = False
     out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)
     start_iteration = int(checkpoint["iteration"]) if checkpoint else 0
     history = _restart_history(out / "history.jsonl", start_iteration if checkpoint else None)
 
@@ -323,6 +327,12 @@ def train(cfg: TrainConfig, log=print) -> dict:
     runner = OnPolicyRunner(env, cfg.ppo, extra_rewards=extra)
     if checkpoint:
         runner.load_state_dict(checkpoint["runner"])
+        saved_lr = checkpoint["config"].get("ppo", {}).get("learning_rate")
+        if saved_lr is not None and float(saved_lr) != float(cfg.ppo.learning_rate):
+            # a learning rate given at resume replaces the one the optimiser state carries
+            runner.ppo.learning_rate = float(cfg.ppo.learning_rate)
+            for group in runner.ppo.optimizer.param_groups:
+                group["lr"] = float(cfg.ppo.learning_rate)
 
     def payload() -> dict:
         return {
@@ -374,8 +384,6 @@ def train(cfg: TrainConfig, log=print) -> dict:
         "hard_negative_weights": {"min": float(weights.min()), "max": float(weights.max()), "mean": float(np.mean(weights))},
         "checkpoint": str(ckpt_path),
     }
-    from morph_warp.atomic import write_text_atomic
-
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     if history:
         plot_curves(history, out / "curves.png")

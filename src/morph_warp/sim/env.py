@@ -57,6 +57,8 @@ class EnvConfig:
     """double a clip's sampling weight each time its imitation fails"""
     random_start: bool = True
     """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
+    auto_reset: bool = True
+    """reset done worlds inside ``step`` (training); False leaves them running (evaluation, refinement)"""
     seed: int = 0
     solver_options: dict = field(default_factory=dict)
 
@@ -166,12 +168,13 @@ class ImitationEnv:
         return self.worlds.state_0
 
     # ------------------------------------------------------------------ device work
-    def _reset_masked(self, need: wp.array):
-        """Sample clips for worlds with need != 0, put them at their reference state, refresh body poses."""
+    def _reset_masked(self, need: wp.array, sample: bool = True):
+        """Put worlds with need != 0 at their reference state (after sampling a clip and frame), refresh body poses."""
         w, d = self.worlds, self.device
         lay = self.layout
-        sampling.sample_clips(need, self._weights, self._cdf, self.clip_start, self.clip_length, self._seed,
-                              self._world_clip, self._frame, self._clip_last, self.config.random_start, device=d)
+        if sample:
+            sampling.sample_clips(need, self._weights, self._cdf, self.clip_start, self.clip_length, self._seed,
+                                  self._world_clip, self._frame, self._clip_last, self.config.random_start, device=d)
         wp.launch(env_ops.reset_worlds_kernel, dim=self.world_count,
                   inputs=[need, self._frame, self.ref_q, self.ref_qd, self._root_com, lay.joint_coord_count, lay.joint_dof_count],
                   outputs=[w.state_0.joint_q, w.state_0.joint_qd, w.control.joint_target_q, self._world_mask,
@@ -202,7 +205,7 @@ class ImitationEnv:
                           float(cfg.action_scale)],
                   outputs=[w.control.joint_target_q], device=d)
         self._physics()
-        wp.launch(env_ops.advance_frame_kernel, dim=n, outputs=[self._frame], device=d)
+        wp.launch(env_ops.advance_frame_kernel, dim=n, inputs=[self._clip_last], outputs=[self._frame], device=d)
         s = w.state_0
         imitation.launch_reward(
             s.body_q, s.body_qd, w.model.body_com, (s.joint_q, s.joint_qd, w.control.joint_target_q), self.ref,
@@ -216,7 +219,8 @@ class ImitationEnv:
             sampling.update_weights(self._terminated, self._world_clip, self._clip_failed, self._weights, device=d)
 
     def _post_step_device(self):
-        self._reset_masked(self._done)
+        if self.config.auto_reset:
+            self._reset_masked(self._done)
         self._observe()
 
     # ------------------------------------------------------------------ public API
@@ -233,6 +237,24 @@ class ImitationEnv:
         """Reset the worlds where ``mask`` (N,) (torch or numpy, bool or int) is set; others are untouched."""
         need = wp.array(np.asarray(mask.cpu() if hasattr(mask, "cpu") else mask).astype(np.int32), dtype=wp.int32, device=self.device)
         self._reset_masked(need)
+        self._observe()
+        return self.obs
+
+    def start_clips(self, clips):
+        """Start world w on clip ``clips[w]`` at its first frame (reference state); returns ``obs``.
+
+        Args:
+            clips: (N,) clip indices (torch or numpy), each in [0, C).
+        """
+        c = np.asarray(clips.cpu() if hasattr(clips, "cpu") else clips).astype(np.int32)
+        if c.shape != (self.world_count,) or c.min() < 0 or c.max() >= self.reference.clip_count:
+            raise ValueError(f"clips must be ({self.world_count},) indices below {self.reference.clip_count}")
+        wp.launch(env_ops.assign_clips_kernel, dim=self.world_count,
+                  inputs=[wp.array(c, dtype=wp.int32, device=self.device), self.clip_start, self.clip_length],
+                  outputs=[self._world_clip, self._frame, self._clip_last], device=self.device)
+        for a in (self._done, self._episode_length, self._episode_return):
+            a.zero_()
+        self._reset_masked(wp.ones(self.world_count, dtype=wp.int32, device=self.device), sample=False)
         self._observe()
         return self.obs
 

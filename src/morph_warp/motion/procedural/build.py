@@ -4,8 +4,8 @@
    clipped to the humanoid's joint limits and composed in hinge order.
 2. Pelvis: rotation Rz(yaw) Rx(pitch) Ry(roll), position (root_xy, height); where a planted foot
    would be out of the leg's reach the pelvis is lowered (by a smoothed, never-smaller amount).
-3. Legs: two-bone inverse kinematics from each hip to its ankle target (the foot reference point
-   plus the rotated ankle height), the knee bending about its x axis towards the foot's heading,
+3. Legs: two-bone inverse kinematics from each hip to its ankle target (the ball of the foot plus
+   the rotated ball-to-ankle offset), the knee bending about its x axis towards the foot's heading,
    then the ankle turning the foot to its planned orientation; hip, knee and ankle angles are
    clipped to the joint limits.
 4. Planting (``planting``): stance feet locked horizontally, the lowest body point on the floor.
@@ -73,7 +73,7 @@ def solve_pose(tl: Timeline) -> tuple[np.ndarray, np.ndarray]:
     root = np.concatenate([tl.root_xy, tl.height[:, None]], axis=-1)
 
     g_foot = [quat.multiply(axis_rotation(2, tl.foot_yaw[s]), axis_rotation(0, tl.foot_pitch[s])) for s in (0, 1)]
-    ankle = [tl.foot[s] + quat.rotate(g_foot[s], np.array([0.0, 0.0, r.ankle_height[s]])) for s in (0, 1)]
+    ankle = [tl.foot[s] + quat.rotate(g_foot[s], r.ankle_from_ball[s]) for s in (0, 1)]
 
     # lower the pelvis where a planted foot would be out of reach
     drop = np.zeros(tl.frames)

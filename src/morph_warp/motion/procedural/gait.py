@@ -15,11 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from morph_warp.motion.procedural.curves import envelope, ramp
-from morph_warp.motion.procedural.rig import ELBOW, HIP, NECK, SHOULDER, SPINE1, SPINE2, SPINE3, forward_vector, left_vector, rig, to_world_xy
+from morph_warp.motion.procedural.rig import ELBOW, HIP, TOE, NECK, SHOULDER, SPINE1, SPINE2, SPINE3, forward_vector, left_vector, rig, to_world_xy
 from morph_warp.motion.procedural.steps import Step, apply_steps
 from morph_warp.motion.procedural.timeline import LEFT, RIGHT, State, Timeline
 
-DUTY = {"walk": 0.58, "run": 0.36}
+DUTY = {"walk": 0.58, "run": 0.34}
+FOREFOOT_PITCH = 0.4  # running lands on the forefoot, heel up (radians)
 START_DELAY_S = 0.12
 
 
@@ -102,15 +103,19 @@ def locomotion(
     height = swing_height if swing_height is not None else (
         0.1 + 0.025 * speed if style == "run" else 0.05 + 0.02 * min(speed, 1.8))
 
+    run = style == "run"
     steps = []
     for k in range(count):
         s = feet[k]
         mid = 0.5 * (lands[k] + lifts[k + 2]) if k + 2 < count else t_end
         i = min(int(round((mid - t0) * tl.fps)), len(t) - 1)
-        # land under the hip (the rest pose has the ankles 5 cm behind it)
-        off = np.array([rig().foot_offset[s, 0] * width, rig().offsets[HIP[s], 1]])
+        closing = k + 2 >= count
+        # land with the ankle under the hip (the rest pose has the ankles 5 cm behind it)
+        ball_y = rig().offsets[HIP[s], 1] + rig().offsets[TOE[s], 1]
+        off = np.array([rig().foot_offset[s, 0] * width, rig().foot_offset[s, 1] if closing else ball_y])
         place = xy[i] + to_world_xy(yaw[i], off)
-        steps.append(Step(s, lifts[k], lands[k], place, yaw[i], height, 0.25 if style == "run" else 0.15))
+        forefoot = FOREFOOT_PITCH if (run and not closing) else 0.0
+        steps.append(Step(s, lifts[k], lands[k], place, yaw[i], height, 0.15, forefoot))
     foot_xy, foot_yaw = apply_steps(tl, f0, f1, state, steps)
 
     # stride-synchronous pelvis and upper-body motion
@@ -119,7 +124,6 @@ def locomotion(
     a_side = _side(first_foot)  # + when the first (even) steps are the left foot's
     cos_p = np.cos(np.pi * phase)
     pace_env = pace * act
-    run = style == "run"
     bob = (0.035 if run else 0.012 + 0.008 * min(speed, 1.8))
     base_drop = (0.05 if run else 0.015) * envelope(t, t0, t_end, 0.5)
     if run:

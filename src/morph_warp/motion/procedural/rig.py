@@ -145,8 +145,10 @@ class Rig:
         ankle_height: (2,) height of the left/right ankle joint above its foot's sole when the foot
             is flat, metres (the sole is the bottom of the foot boxes of ``smpl_body_shapes``).
         standing_height: root (pelvis) height, metres, that puts the rest pose's soles on z = 0.
-        foot_offset: (2, 2) horizontal rest position of each foot's reference point (the sole point
-            below the ankle) relative to the pelvis, in the heading frame (x left, y back), metres.
+        ankle_from_ball: (2, 3) the ankle joint relative to the ball of its foot (the sole point
+            below the toe-base joint, the foot's reference point) in the foot's frame, metres.
+        foot_offset: (2, 2) horizontal rest position of each foot's ball relative to the pelvis, in
+            the heading frame (x left, y back), metres.
         leg_reach: (2,) the longest hip-to-ankle distance the generator asks of each leg (98.5% of
             full extension, so the knee stays off its singular straight pose), metres.
         shoulder: (2, 3) rest position of each shoulder joint in the spine3 frame, metres.
@@ -167,7 +169,11 @@ class Rig:
             heights.append(-(shapes.pos[a, 2] - shapes.size[a, 2]))
         self.ankle_height = np.array(heights)
         self.standing_height = float(-(rest[ANKLE[0], 2] - self.ankle_height[0]))
-        self.foot_offset = np.stack([rest[a, :2] for a in ANKLE])
+        # the ball of each foot: the sole point below the toe-base joint
+        self.ankle_from_ball = np.stack(
+            [np.array([-self.offsets[t, 0], -self.offsets[t, 1], h]) for t, h in zip(TOE, self.ankle_height)]
+        )
+        self.foot_offset = np.stack([rest[a, :2] + self.offsets[t, :2] for a, t in zip(ANKLE, TOE)])
         self.leg_reach = np.array([0.985 * self._leg_length(s) for s in (0, 1)])
         self.shoulder = np.stack(
             [self.offsets[c] + self.offsets[s] for c, s in zip(COLLAR, SHOULDER)]

@@ -62,9 +62,10 @@ class Timeline:
         yaw, pitch, roll: (T,) pelvis heading, forward lean (+ leans forwards) and sideways tilt
             (+ tilts the top towards the character's left), radians; the pelvis rotation is
             Rz(yaw) Rx(pitch) Ry(roll).
-        foot: (2, T, 3) each foot's reference point (the sole point below the ankle), metres;
-            z = 0 is flat on the floor.
-        foot_yaw, foot_pitch: (2, T) foot heading and pitch (+ points the toes down), radians.
+        foot: (2, T, 3) each foot's reference point, the ball of the foot (the sole point below
+            the toe-base joint), metres; z = 0 is on the floor.
+        foot_yaw, foot_pitch: (2, T) foot heading and pitch about the ball (+ lifts the heel),
+            radians; the toes' angle (``angles[:, TOE]``) keeps the toes flat when planted.
         contact: (2, T) bool, the foot is planted (stance) and must not slide.
         angles: (T, 24, 3) left-semantic per-axis joint angles, radians (``rig`` module); the
             legs' hip, knee and ankle rows are replaced by inverse kinematics.
