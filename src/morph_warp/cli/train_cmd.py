@@ -23,8 +23,8 @@ Config flags: every field of the environment, PPO and Motion VAE configs is a fl
 
 # TrainConfig field paths -> extra option strings
 ALIASES = {"env.world_count": ["--worlds"]}
-# set from --seed (and the resumed iteration), not a flag of its own
-EXCLUDED = ("env.seed",)
+# not flags: the env's seed is derived from --seed (and the resumed iteration); training always resets done worlds
+EXCLUDED = ("env.seed", "env.auto_reset")
 
 
 def _add_config_arguments(parser) -> None:

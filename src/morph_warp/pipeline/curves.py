@@ -7,12 +7,15 @@ from pathlib import Path
 
 from morph_warp.atomic import atomic_path
 
-# (history key or key prefix, panel title, y label)
+# (history keys, panel title, y label); "unit terms" are the reward terms whose values all lie in [-1, 1]
+# (the imitation terms and the prior), "other terms" the rest (the energy term, in watts)
 PANELS = (
-    ("reward/", "reward terms (unweighted mean per step)", "reward"),
-    ("success_rate", "success rate (episodes ended by reaching the clip's end)", "share"),
-    ("mpjpe_mm", "MPJPE", "mm"),
-    ("steps_per_s", "throughput", "env steps / s"),
+    ("unit terms", "reward terms in [0, 1] (unweighted mean per step)", "reward"),
+    ("other terms", "other reward terms (unweighted mean per step)", "reward"),
+    (("reward/total",), "total reward (weighted sum, mean per step)", "reward"),
+    (("success_rate",), "success rate (episodes that reached the clip's end)", "share"),
+    (("mpjpe_mm",), "MPJPE", "mm"),
+    (("steps_per_s",), "throughput", "env steps / s"),
 )
 
 
@@ -28,7 +31,9 @@ def _series(history: list[dict], key: str) -> tuple[list[float], list[float]]:
 
 
 def plot_curves(history: list[dict], path) -> Path:
-    """Draw reward terms, success rate, MPJPE and throughput against env steps; write ``path`` atomically.
+    """Draw reward terms, total reward, success rate, MPJPE and throughput against env steps (PNG, 1500 x 800).
+
+    Written to ``path`` atomically.
 
     Args:
         history: one dict per iteration with ``env_steps`` and the runner's stats (``reward/<term>``,
@@ -44,17 +49,19 @@ def plot_curves(history: list[dict], path) -> Path:
 
     if not history:
         raise ValueError("no training history to plot")
-    fig = Figure(figsize=(12, 8), dpi=100, layout="constrained")
+    fig = Figure(figsize=(15, 8), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2).ravel()
-    reward_keys = sorted({k for row in history for k in row if k.startswith("reward/")})
-    for ax, (key, title, ylabel) in zip(axes, PANELS):
-        keys = reward_keys if key.endswith("/") else [key]
+    axes = fig.subplots(2, 3).ravel()
+    terms = sorted({k for row in history for k in row if k.startswith("reward/") and k != "reward/total"})
+    unit = [k for k in terms if all(abs(v) <= 1.0 for v in _series(history, k)[1])]
+    groups = {"unit terms": unit, "other terms": [k for k in terms if k not in unit]}
+    for ax, (what, title, ylabel) in zip(axes, PANELS):
+        keys = groups[what] if isinstance(what, str) else what
         for k in keys:
             xs, ys = _series(history, k)
             if xs:
                 ax.plot(xs, ys, marker="." if len(xs) < 30 else None, label=k.removeprefix("reward/"))
-        if len(keys) > 1:
+        if isinstance(what, str) and keys:
             ax.legend(fontsize="small", ncol=2)
         ax.set_title(title, fontsize="medium")
         ax.set_xlabel("env steps")

@@ -127,7 +127,8 @@ def write_rrd(trace: RolloutTrace, path, app_id: str = "morph-warp-train", world
 
 
 def trace_rollout(env, act, steps: int, world_ids, extra_rewards=()) -> RolloutTrace:
-    """Reset ``env`` and step it ``steps`` times with ``act``, recording the worlds ``world_ids``.
+    """Start every world of ``env`` at the first frame of a clip (world w: clip w mod C), step them
+    ``steps`` times with ``act``, and record the worlds ``world_ids``.
 
     Args:
         env: an ``ImitationEnv`` (its ``reference``, ``state``, ``frame`` and torch views are read).
@@ -139,8 +140,8 @@ def trace_rollout(env, act, steps: int, world_ids, extra_rewards=()) -> RolloutT
             values are added to ``total``.
 
     The pose recorded at step t is the one the policy acts from; the rewards and MPJPE recorded at t
-    are those of that action's step. Worlds whose episode ends are reset by the env and go on with a
-    new clip.
+    are those of that action's step. Worlds whose episode ends are reset by the env (``auto_reset``)
+    and go on with a sampled clip.
     """
     import torch
 
@@ -152,7 +153,7 @@ def trace_rollout(env, act, steps: int, world_ids, extra_rewards=()) -> RolloutT
     n, b = env.world_count, env.body_count
     names = tuple(env.term_names) + tuple(name for name, _, _ in extra_rewards) + ("total",)
     ref_pos, sim_q, rewards, mpjpe = [], [], [], []
-    env.reset()
+    env.start_clips(np.arange(n) % env.reference.clip_count)
     with torch.no_grad():
         for _ in range(steps):
             frames = env.frame.cpu().numpy()[ids]

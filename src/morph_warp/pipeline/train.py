@@ -10,9 +10,9 @@ Flow of :func:`train`:
 Outputs in ``out``: ``checkpoint.pt`` (every ``checkpoint_every`` iterations, on Ctrl-C/SIGTERM
 and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
 :mod:`morph_warp.pipeline.checkpoint`), ``history.jsonl`` (one JSON object per iteration, the
-runner's statistics plus ``weight_min``/``weight_max`` of the hard-negative weights and
-``elapsed_s``; continued on resume), and at the end ``curves.png`` and ``metrics.json``. With
-``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
+runner's statistics plus ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
+hard-negative weights and ``elapsed_s``; continued on resume), and at the end ``curves.png`` and
+``metrics.json``. With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
 """
 
 from __future__ import annotations
@@ -211,14 +211,17 @@ def _fmt(v, spec: str) -> str:
 
 
 def format_progress(stats: dict, reward_names, target: int | None) -> str:
-    """One progress line: iteration, env steps/s, each reward term, success, MPJPE, weight spread, KL, clip fraction."""
+    """One progress line: iteration, env steps/s, each reward term (unweighted) and the total, success rate,
+    MPJPE, hard-negative weight spread (max/min), approx-KL, clip fraction, seconds since this run's start."""
     it = f"it {stats['iteration']}" + (f"/{target}" if target is not None else "")
     rewards = " ".join(f"{n} {_fmt(stats.get(f'reward/{n}'), '.3g')}" for n in (*reward_names, "total"))
     succ = stats.get("success_rate")
+    succ = "-" if succ is None or not math.isfinite(succ) else f"{100.0 * succ:.0f}%"
     return (f"{it} | {_fmt(stats['steps_per_s'], ',.0f')} steps/s | {rewards} | "
-            f"success {_fmt(None if succ is None else 100.0 * succ, '.0f')}% | mpjpe {_fmt(stats['mpjpe_mm'], '.1f')} mm | "
-            f"weights {_fmt(stats['weight_min'], '.3g')}-{_fmt(stats['weight_max'], '.3g')} | "
-            f"kl {_fmt(stats.get('approx_kl'), '.2e')} | clipfrac {_fmt(stats.get('clip_fraction'), '.3f')}")
+            f"success {succ} | mpjpe {_fmt(stats['mpjpe_mm'], '.1f')} mm | "
+            f"hard-neg max/min {_fmt(stats['weight_spread'], '.3g')} | "
+            f"kl {_fmt(stats.get('approx_kl'), '.2e')} | clipfrac {_fmt(stats.get('clip_fraction'), '.3f')} | "
+            f"{_fmt(stats.get('elapsed_s'), '.0f')} s")
 
 
 class _StopRequest:
@@ -312,7 +315,7 @@ def train(cfg: TrainConfig, log=print) -> dict:
 
     # distinct sampling and noise streams for every (seed, resumed-at iteration)
     run_seed = cfg.seed + start_iteration
-    env_cfg = dataclasses.replace(cfg.env, seed=run_seed % 200_000)
+    env_cfg = dataclasses.replace(cfg.env, seed=run_seed % 200_000, auto_reset=True)  # the runner needs resets
     env = ImitationEnv(reference, env_cfg, device=cfg.device)
     if checkpoint:
         saved = checkpoint["env"]
@@ -353,8 +356,10 @@ def train(cfg: TrainConfig, log=print) -> dict:
     with open(out / "history.jsonl", "a") as hist_file, _StopRequest() as stop:
         while cfg.iterations is None or runner.iteration < cfg.iterations:
             stats = runner.run_iteration()
+            env.rescale_weights()
             w = env.weights
             stats["weight_min"], stats["weight_max"] = float(w.min()), float(w.max())
+            stats["weight_spread"] = stats["weight_max"] / stats["weight_min"]
             stats["elapsed_s"] = time.perf_counter() - started
             row = _json_safe(stats)
             history.append(row)

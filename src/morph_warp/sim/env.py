@@ -11,6 +11,7 @@ of the same memory (``wp.to_torch``), so the learner reads them zero-copy.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,13 +42,21 @@ class EnvConfig:
     max_mpjpe_m: float = 0.5
     """early termination when the mean body position error exceeds this (metres)"""
     k_rot: float = 10.0
+    """sharpness of the rotation term exp(-k mean angle^2), 1/rad^2"""
     k_pos: float = 100.0
+    """sharpness of the position term exp(-k mean squared error), 1/m^2"""
     k_vel: float = 0.1
+    """sharpness of the linear velocity term, s^2/m^2"""
     k_angvel: float = 0.1
+    """sharpness of the angular velocity term, s^2/rad^2"""
     w_rot: float = 0.3
+    """weight of the rotation term"""
     w_pos: float = 0.5
+    """weight of the position term"""
     w_vel: float = 0.1
+    """weight of the linear velocity term"""
     w_angvel: float = 0.1
+    """weight of the angular velocity term"""
     w_energy: float = 0.0005
     """weight of the energy term (-sum |tau * qdot|, watts)"""
     gains: str = "phc"
@@ -60,7 +69,9 @@ class EnvConfig:
     auto_reset: bool = True
     """reset done worlds inside ``step`` (training); False leaves them running (evaluation, refinement)"""
     seed: int = 0
+    """seed of the clip and start-frame draws"""
     solver_options: dict = field(default_factory=dict)
+    """extra keyword arguments for newton.solvers.SolverMuJoCo (over sim.humanoid.DEFAULT_SOLVER_OPTIONS)"""
 
     @property
     def solver_steps_per_control(self) -> int:
@@ -145,6 +156,16 @@ class ImitationEnv:
         self._articulation_mask = wp.zeros(n, dtype=wp.bool, device=d)
         self._graph = None
         self._bind_torch()
+        # Warp work runs on torch's current stream: the learner's reads of obs/reward and writes of
+        # actions are then ordered with the env's kernels without host synchronisation.
+        self._stream = None
+        if self.device.is_cuda:
+            import torch
+
+            self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.obs.device))
+
+    def _on_stream(self):
+        return wp.ScopedStream(self._stream) if self._stream is not None else contextlib.nullcontext()
 
     # ------------------------------------------------------------------ torch views
     def _bind_torch(self):
@@ -226,18 +247,20 @@ class ImitationEnv:
     # ------------------------------------------------------------------ public API
     def reset(self):
         """Reset every world (reference state initialisation); returns ``obs``."""
-        all_worlds = wp.ones(self.world_count, dtype=wp.int32, device=self.device)
-        for a in (self._done, self._episode_length, self._episode_return):
-            a.zero_()
-        self._reset_masked(all_worlds)
-        self._observe()
+        with self._on_stream():
+            all_worlds = wp.ones(self.world_count, dtype=wp.int32, device=self.device)
+            for a in (self._done, self._episode_length, self._episode_return):
+                a.zero_()
+            self._reset_masked(all_worlds)
+            self._observe()
         return self.obs
 
     def reset_worlds(self, mask):
         """Reset the worlds where ``mask`` (N,) (torch or numpy, bool or int) is set; others are untouched."""
         need = wp.array(np.asarray(mask.cpu() if hasattr(mask, "cpu") else mask).astype(np.int32), dtype=wp.int32, device=self.device)
-        self._reset_masked(need)
-        self._observe()
+        with self._on_stream():
+            self._reset_masked(need)
+            self._observe()
         return self.obs
 
     def start_clips(self, clips):
@@ -249,14 +272,25 @@ class ImitationEnv:
         c = np.asarray(clips.cpu() if hasattr(clips, "cpu") else clips).astype(np.int32)
         if c.shape != (self.world_count,) or c.min() < 0 or c.max() >= self.reference.clip_count:
             raise ValueError(f"clips must be ({self.world_count},) indices below {self.reference.clip_count}")
-        wp.launch(env_ops.assign_clips_kernel, dim=self.world_count,
-                  inputs=[wp.array(c, dtype=wp.int32, device=self.device), self.clip_start, self.clip_length],
-                  outputs=[self._world_clip, self._frame, self._clip_last], device=self.device)
-        for a in (self._done, self._episode_length, self._episode_return):
-            a.zero_()
-        self._reset_masked(wp.ones(self.world_count, dtype=wp.int32, device=self.device), sample=False)
-        self._observe()
+        with self._on_stream():
+            wp.launch(env_ops.assign_clips_kernel, dim=self.world_count,
+                      inputs=[wp.array(c, dtype=wp.int32, device=self.device), self.clip_start, self.clip_length],
+                      outputs=[self._world_clip, self._frame, self._clip_last], device=self.device)
+            for a in (self._done, self._episode_length, self._episode_return):
+                a.zero_()
+            self._reset_masked(wp.ones(self.world_count, dtype=wp.int32, device=self.device), sample=False)
+            self._observe()
         return self.obs
+
+    def rescale_weights(self, floor: float = 1e-3):
+        """Divide the hard-negative weights by their maximum, keeping each at least ``floor``.
+
+        Doubling alone runs every weight up to the cap, where sampling is uniform again; rescaling
+        (the trainer does it once per iteration) keeps the ratios and the numbers bounded.
+        """
+        with self._on_stream():
+            w = self.weights
+            w.div_(w.max()).clamp_(min=floor)
 
     def step(self, actions=None):
         """Advance every world one policy step; done worlds are reset before the new ``obs`` is written.
@@ -271,14 +305,15 @@ class ImitationEnv:
         if actions is not None:
             self.actions.copy_(actions)
         if self.device.is_cuda:
-            if self._graph is None:
-                if self._steps % 2:
-                    raise ValueError("CUDA graph capture needs an even number of solver steps per policy step")
-                with wp.ScopedCapture(device=self.device) as cap:
-                    self._step_device()
-                    self._post_step_device()
-                self._graph = cap.graph
-            wp.capture_launch(self._graph)
+            with self._on_stream():
+                if self._graph is None:
+                    if self._steps % 2:
+                        raise ValueError("CUDA graph capture needs an even number of solver steps per policy step")
+                    with wp.ScopedCapture(device=self.device) as cap:
+                        self._step_device()
+                        self._post_step_device()
+                    self._graph = cap.graph
+                wp.capture_launch(self._graph)
         else:
             self._step_device()
             self._post_step_device()

@@ -15,6 +15,7 @@ mdm           ``.npy`` pickled dict with ``motion`` (N, 22, 3, T)    20 default 
 amass         ``.npz`` with ``poses`` (T, 72|156|165), ``trans``     in file     no
 ours          ``.npz`` with ``format = "morph-warp-motion"``          in file     yes
 bvh           ``.bvh`` text, SMPL skeleton, Y-up centimetres        in file     yes
+refined       ``.npz`` with ``format = "morph-warp-refined"``         in file     no
 ============  ====================================================  ==========  ======
 
 ``fps=`` states the frame rate of the file's frames and overrides the file's own value; it never
@@ -32,7 +33,7 @@ import numpy as np
 from numpy.lib import format as npformat
 
 from morph_warp.errors import InputError
-from morph_warp.motion.formats import amass, bvh, features263, humanml3d, mdm, ours
+from morph_warp.motion.formats import amass, bvh, features263, humanml3d, mdm, ours, refined
 from morph_warp.motion.formats.safe_pickle import load_untrusted_npy
 from morph_warp.motion.motion import Motion
 
@@ -59,6 +60,7 @@ FORMATS: dict[str, FormatSpec] = {
         FormatSpec("amass", (".npz",), "AMASS-style SMPL parameters (poses, trans, mocap_framerate)", amass.read),
         FormatSpec("ours", (".npz",), "morph-warp motion file (versioned npz, many clips)", ours.read, ours.write),
         FormatSpec("bvh", (".bvh",), "BVH on the SMPL skeleton, Y-up centimetres", bvh.read, bvh.write),
+        FormatSpec("refined", (".npz",), "morph-warp refine output (the selected motion of each clip)", refined.read),
     )
 }
 
@@ -141,6 +143,8 @@ def _detect_npz(path) -> str:
         raise InputError(path, f"unreadable .npz file ({err})") from None
     except (OSError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+    if tag == refined.FORMAT_TAG:
+        return "refined"
     if tag == ours.FORMAT_TAG:
         return "ours"
     if {"poses", "trans"} <= keys:

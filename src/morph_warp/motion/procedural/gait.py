@@ -19,7 +19,8 @@ from morph_warp.motion.procedural.rig import ELBOW, HIP, TOE, NECK, SHOULDER, SP
 from morph_warp.motion.procedural.steps import Step, apply_steps
 from morph_warp.motion.procedural.timeline import LEFT, RIGHT, State, Timeline
 
-DUTY = {"walk": 0.58, "run": 0.34}
+DUTY = {"walk": 0.55, "run": 0.34}
+PLACE_AHEAD_M = 0.04  # feet land this far ahead of under-the-hip (dorsiflexion at toe-off is the tighter limit)
 FOREFOOT_PITCH = 0.4  # running lands on the forefoot, heel up (radians)
 START_DELAY_S = 0.12
 
@@ -28,7 +29,7 @@ def cadence(style: str, speed: float) -> float:
     """Steps per second for a gait style ("walk" or "run") at ``speed`` m/s (adult averages)."""
     if style == "run":
         return float(np.clip(2.45 + 0.12 * speed, 2.5, 3.1))
-    return float(np.clip(1.55 + 0.5 * speed, 1.6, 2.45))
+    return float(np.clip(1.6 + 0.55 * speed, 1.6, 2.45))
 
 
 def _side(s: int) -> float:
@@ -111,7 +112,7 @@ def locomotion(
         i = min(int(round((mid - t0) * tl.fps)), len(t) - 1)
         closing = k + 2 >= count
         # land with the ankle under the hip (the rest pose has the ankles 5 cm behind it)
-        ball_y = rig().offsets[HIP[s], 1] + rig().offsets[TOE[s], 1]
+        ball_y = rig().offsets[HIP[s], 1] + rig().offsets[TOE[s], 1] - PLACE_AHEAD_M
         off = np.array([rig().foot_offset[s, 0] * width, rig().foot_offset[s, 1] if closing else ball_y])
         place = xy[i] + to_world_xy(yaw[i], off)
         forefoot = FOREFOOT_PITCH if (run and not closing) else 0.0
