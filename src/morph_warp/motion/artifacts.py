@@ -194,6 +194,9 @@ def fps_mismatch(motion: Motion, strength: float) -> Motion:
         raise ValueError(f"fps_mismatch strength must be > 0, got {s}")
     true_fps = motion.fps / s
     out = resample(motion, true_fps)
+    if out.rotations is not None:  # joints from the slerped rotations keep the bone lengths exact
+        _, joints = forward_kinematics(out.rotations, out.root_translation, out.skeleton)
+        out = out.copy(joints=joints[:, : out.joint_count])
     source = _record(motion, "fps_mismatch", s, true_fps=float(true_fps), labelled_fps=float(motion.fps))
     return out.copy(fps=motion.fps, source=source)
 

@@ -215,13 +215,14 @@ def _key(i: int, name: str) -> str:
     return f"clip_{i:04d}/{name}"
 
 
-def _json_value(value):
+def json_safe(value):
+    """``value`` with numpy values as Python ones, NaN/inf as None and unknown objects as str (for strict JSON)."""
     if isinstance(value, dict):
-        return {str(k): _json_value(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_value(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _json_value(value.tolist())
+        return json_safe(value.tolist())
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -232,7 +233,7 @@ def _json_value(value):
 
 
 def _dumps(value) -> str:
-    return json.dumps(_json_value(value), allow_nan=False)
+    return json.dumps(json_safe(value), allow_nan=False)
 
 
 def clip_arrays(i: int, clip: RefinedClip, up_axis: str = "Z") -> dict:

@@ -88,14 +88,24 @@ def _seg(segment_kind: str, seconds: float, /, **params) -> dict:
     return {"kind": segment_kind, "seconds": float(seconds), "params": params}
 
 
-def _walk_params(rng, speed=None) -> dict:
+def _turn(rng, style: str, lo: float, hi: float, seconds: float) -> dict:
+    """A turn of lo..hi radians (either way) with a window (fractions of the stepping time) long
+    enough for the turn rate limit of ``gait``; large turns shrink to fit a short segment."""
+    stepping = max(seconds - 0.8, 0.5)
+    turn = _u(rng, lo, hi)
+    turn = min(turn, 0.8 * stepping * gait.MAX_TURN_RATE[style] / gait.SMOOTHSTEP_PEAK)
+    width = max(_u(rng, 0.2, 0.35), gait.turn_duration(turn, style) / stepping)
+    a = _u(rng, 0.1, max(0.1, 0.9 - width))
+    return {"turn": _sign(rng) * turn, "turn_window": [a, min(a + width, 1.0)]}
+
+
+def _walk_params(rng, seconds: float, speed=None) -> dict:
     p = {"style": "walk", "speed": speed if speed is not None else _u(rng, 0.6, 1.3)}
     mode = rng.choice(["straight", "turn", "curve"], p=[0.35, 0.4, 0.25])
     if mode != "straight":
         p["speed"] = min(p["speed"], 1.15)  # the outer leg of a turn strides further
     if mode == "turn":
-        a = _u(rng, 0.15, 0.5)
-        p.update(turn=_sign(rng) * _u(rng, 0.5, 2.2), turn_window=[a, a + _u(rng, 0.2, 0.35)])
+        p.update(_turn(rng, "walk", 0.5, 2.2, seconds))
     elif mode == "curve":
         p.update(curvature=_sign(rng) * _u(rng, 0.15, 0.7))
     return p
@@ -125,13 +135,12 @@ def _segments(category: str, seconds: float, rng: np.random.Generator) -> list:
         lead = _u(rng, 0.2, 0.8)
         tail = _u(rng, 0.0, 1.2) if rng.random() < 0.6 else 0.0
         if category == "walk":
-            p = _walk_params(rng)
+            p = _walk_params(rng, d - lead - tail)
         else:
             p = {"style": "run", "speed": _u(rng, 2.0, 3.2)}
             mode = rng.choice(["straight", "turn", "curve"], p=[0.4, 0.4, 0.2])
             if mode == "turn":
-                a = _u(rng, 0.2, 0.5)
-                p.update(turn=_sign(rng) * _u(rng, 0.4, 1.6), turn_window=[a, a + _u(rng, 0.25, 0.4)])
+                p.update(_turn(rng, "run", 0.4, 1.6, d - lead - tail))
             elif mode == "curve":
                 p.update(curvature=_sign(rng) * _u(rng, 0.08, 0.3))
         segs = [_seg("stand", lead), _seg("locomotion", d - lead - tail, **p)]
@@ -172,7 +181,7 @@ def _segments(category: str, seconds: float, rng: np.random.Generator) -> list:
     if category == "stop_start":
         first, pause = min(_u(rng, 3.0, 4.0), 0.4 * d), _u(rng, 0.8, 1.8)
         second = d - first - pause
-        again = {"style": "run", "speed": _u(rng, 2.0, 2.8)} if rng.random() < 0.3 else _walk_params(rng)
+        again = {"style": "run", "speed": _u(rng, 2.0, 2.8)} if rng.random() < 0.3 else _walk_params(rng, second)
         return [_seg("locomotion", first, style="walk", speed=_u(rng, 0.7, 1.3)), _seg("stand", pause),
                 _seg("locomotion", second, **again)]
     if category == "jump":

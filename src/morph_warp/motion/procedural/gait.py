@@ -23,6 +23,14 @@ DUTY = {"walk": 0.55, "run": 0.34}
 PLACE_AHEAD_M = 0.04  # feet land this far ahead of under-the-hip (dorsiflexion at toe-off is the tighter limit)
 FOREFOOT_PITCH = 0.4  # running lands on the forefoot, heel up (radians)
 START_DELAY_S = 0.12
+MAX_TURN_RATE = {"walk": 2.5, "run": 2.0}  # rad/s, peak; faster turns twist the stance hip past its range
+SMOOTHSTEP_PEAK = 1.875  # peak / mean slope of the quintic smoothstep
+
+
+def turn_duration(turn: float, style: str) -> float:
+    """Shortest time, seconds, for a heading change of ``turn`` radians while stepping (the peak
+    turn rate of the smoothstep profile, 1.875x its mean, stays within ``MAX_TURN_RATE``)."""
+    return SMOOTHSTEP_PEAK * abs(turn) / MAX_TURN_RATE[style]
 
 
 def cadence(style: str, speed: float) -> float:
@@ -90,6 +98,13 @@ def locomotion(
     distance = np.concatenate([[0.0], np.cumsum(0.5 * (pace[1:] + pace[:-1]) * speed * dt)])
     w0 = t0 + START_DELAY_S + turn_window[0] * (t_stop - t0 - START_DELAY_S)
     w1 = t0 + START_DELAY_S + turn_window[1] * (t_stop - t0 - START_DELAY_S)
+    # a turn that is too quick for the stance hip's twist range is spread out (or, failing room, cut)
+    need = turn_duration(turn, style)
+    if w1 - w0 < need:
+        lo, hi = t0 + START_DELAY_S, t_stop
+        mid = np.clip(0.5 * (w0 + w1), lo + 0.5 * need, hi - 0.5 * need)
+        w0, w1 = max(lo, mid - 0.5 * need), min(hi, mid + 0.5 * need)
+        turn = float(np.sign(turn) * min(abs(turn), (w1 - w0) * MAX_TURN_RATE[style] / SMOOTHSTEP_PEAK))
     yaw = state.yaw + turn * ramp(t, w0, w1) + curvature * distance
     heading_v = speed * pace[:, None] * np.array([np.sin(direction), -np.cos(direction)])  # (x left, y back)
     world_v = to_world_xy(yaw, heading_v)

@@ -1,0 +1,163 @@
+"""``morph-warp refine IN... OUT``: physics refinement of motion files with imitation selection."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+HELP = "make motions physically plausible: simulate each clip with the trained policy, keep it when it imitates well"
+
+DESCRIPTION = HELP + """.
+
+Reads every clip of IN (files or directories, any supported format; an MDM results.npy holds many),
+preprocesses it (tilt correction, first frame onto the floor), retargets it onto the simulated
+humanoid and simulates all clips in parallel worlds from their first frame with the policy's mean
+action. Imitation selection: a clip whose refined motion stays within --tau (MPJPE, metres) of the
+input keeps the refined motion, else the input (IFR = share kept as input). OUT (.npz) holds, per
+clip, the input, the refined joints, body transforms, local rotations, root translation, the MPJPE,
+the verdict and the metrics before and after (schema: morph_warp.motion.formats.refined); it is
+written last and atomically. Prints a before/after metrics table."""
+
+COLUMNS = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"))
+PER_CLIP_ROWS = 20
+# progress bar label of each stage of pipeline.refine.refine_motions
+STAGES = {"prepare": "preparing", "simulate": "simulating", "select": "selecting"}
+
+
+def add_parser(sub) -> None:
+    from morph_warp.cli.common import add_input_arguments
+
+    p = sub.add_parser("refine", help=HELP, description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("inputs", nargs="+", metavar="IN", help="motion files or directories (any supported format)")
+    p.add_argument("out", metavar="OUT", help="the refined motions, a .npz (written atomically, last)")
+    p.add_argument("--checkpoint", metavar="FILE.pt", default=None,
+                   help="policy checkpoint (a checkpoint.pt of morph-warp train); default: the bundled assets/default_policy.pt")
+    p.add_argument("--device", default="cpu", help="simulation and policy device: cpu, cuda, cuda:N (default: cpu)")
+    p.add_argument("--batch", type=int, default=256, help="clips simulated in parallel worlds (default: 256, or the clip count)")
+    p.add_argument("--tau", type=float, default=0.5,
+                   help="imitation selection: keep the refined motion when its MPJPE to the input is below this, metres (default: 0.5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of torch and the simulator's random stream (default: 0)")
+    p.add_argument("--json", metavar="REPORT", default=None, help="also write per-clip verdicts, metrics and timings as JSON")
+    p.add_argument("--rerun", metavar="FILE.rrd", default=None,
+                   help="record input and refined skeletons side by side, foot contacts, rewards and MPJPE per clip (rerun viewer)")
+    p.add_argument("--usd", metavar="FILE.usda", default=None, help="also write the selected motions as UsdSkel animations (.usda, .usdc, .usd)")
+    p.add_argument("--bvh", metavar="DIR", default=None, help="also write one BVH file per selected motion into DIR")
+    p.add_argument("--humanml3d", metavar="DIR", default=None,
+                   help="also write the selected motions in HumanML3D layout (DIR/new_joints/NAME.npy at 20 fps, "
+                        "DIR/texts/NAME.txt with the condition, DIR/all.txt), ready for fine-tuning a generator")
+    p.add_argument("--keep-convention", action="store_true",
+                   help="write OUT and the USD stage Y-up when the inputs are Y-up files (HumanML3D, MDM, BVH); default Z-up")
+    add_input_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _check_arguments(args) -> None:
+    from morph_warp.errors import InputError
+
+    if Path(args.out).suffix.lower() != ".npz":
+        raise InputError(args.out, "OUT must be a .npz file")
+    if Path(args.out).is_dir():
+        raise InputError(args.out, "OUT is a directory")
+    if not (math.isfinite(args.tau) and args.tau >= 0):
+        raise InputError("--tau", f"must be a number >= 0, got {args.tau}")
+    if args.batch < 1:
+        raise InputError("--batch", f"must be >= 1, got {args.batch}")
+    if args.seed < 0:
+        raise InputError("--seed", f"must be >= 0, got {args.seed}")
+    if args.rerun is not None and Path(args.rerun).suffix.lower() != ".rrd":
+        raise InputError(args.rerun, "the --rerun recording must be a .rrd file")
+    if args.usd is not None and Path(args.usd).suffix.lower() not in (".usda", ".usdc", ".usd"):
+        raise InputError(args.usd, "the --usd file must end in .usda, .usdc or .usd")
+    for flag, value in (("--bvh", args.bvh), ("--humanml3d", args.humanml3d)):
+        if value is not None and Path(value).exists() and not Path(value).is_dir():
+            raise InputError(value, f"{flag} must be a directory")
+
+
+def _checkpoint(args) -> Path:
+    from morph_warp.errors import InputError
+    from morph_warp.pipeline import policy
+
+    if args.checkpoint is not None:
+        return Path(args.checkpoint)
+    bundled = policy.bundled_checkpoint()
+    if bundled is None:
+        raise InputError("--checkpoint", f"no bundled checkpoint is installed (assets/{policy.DEFAULT_CHECKPOINT}); "
+                                         "pass --checkpoint PATH to a checkpoint.pt written by morph-warp train")
+    return bundled
+
+
+def _num(v, digits: int = 2) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+
+
+def _verdict(clip) -> str:
+    return "yes" if clip.accepted else ("failed" if clip.failed else "no")
+
+
+def format_report(result) -> str:
+    """The end-of-run text: per-clip rows (up to 20 clips), the before/after table, IFR and speed."""
+    from morph_warp.cli.table import format_table
+
+    lines = []
+    if len(result.clips) <= PER_CLIP_ROWS:
+        heads = ["clip", "frames", "accepted", "MPJPE mm"] + [f"{h} in -> out" for _, h in COLUMNS]
+        rows = [[c.name, int(c.input_joints.shape[0]), _verdict(c), _num(c.mpjpe_mm, 1)]
+                + [f"{_num(c.metrics_before.get(k))} -> {_num(c.metrics_after.get(k))}" for k, _ in COLUMNS]
+                for c in result.clips]
+        lines += [format_table(heads, rows), ""]
+    s = result.summary()
+    heads = ["mean over clips"] + [h for _, h in COLUMNS] + ["MPJPE mm", "accepted"]
+    rows = [["before (input)"] + [_num(s["before"][k]) for k, _ in COLUMNS] + ["-", "-"],
+            ["after (selected)"] + [_num(s["after"][k]) for k, _ in COLUMNS]
+            + [_num(s["mpjpe_mm_accepted"], 1), f"{s['accepted']}/{s['clips']}"]]
+    lines.append(format_table(heads, rows))
+    lines.append(f"IFR {100.0 * s['ifr']:.1f}% ({s['rejected']} of {s['clips']} clips kept the input at tau {s['tau_m']:g} m; "
+                 f"{s['failed']} failed in simulation); MPJPE column: mean over accepted clips")
+    sim_s, wall = result.simulated_seconds(), result.timings["simulate_s"]
+    rate = f" ({sim_s / wall:,.1f}x real time)" if wall > 0 else ""
+    lines.append(f"simulated {sim_s:.1f} s of motion in {wall:.1f} s{rate} on {result.settings.get('device')}; "
+                 f"total {result.timings['total_s']:.1f} s")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.kernels.runtime import init_warp
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import check_device, input_up_axis, read_inputs, refine_motions, write_outputs
+
+    _check_arguments(args)
+    checkpoint = _checkpoint(args)
+    init_warp()  # no Warp banner or module-load lines around the progress bar
+    check_device(args.device)
+    motions = read_inputs(expand_inputs(args.inputs), args.format, args.fps)
+    up_axis = input_up_axis(motions) if args.keep_convention else "Z"
+    policy = load_policy(checkpoint, device=args.device)
+
+    bars = {}
+
+    def progress(stage: str, count: int) -> None:
+        if stage not in bars:
+            for bar in bars.values():
+                bar.close()
+            bars[stage] = tqdm(total=len(motions), desc=STAGES.get(stage, stage), unit="clip",
+                               file=sys.stderr, leave=False, dynamic_ncols=True)
+        bars[stage].update(count)
+
+    try:
+        result = refine_motions(motions, policy, device=args.device, batch=args.batch, tau_m=args.tau, seed=args.seed,
+                                record=args.rerun is not None, progress=progress)
+    finally:
+        for bar in bars.values():
+            bar.close()
+    written = write_outputs(result, args.out, up_axis=up_axis, json_path=args.json, rerun=args.rerun, usd=args.usd,
+                            bvh=args.bvh, humanml3d=args.humanml3d)
+    print(format_report(result))
+    extra = [str(written[k]) for k in ("json", "rerun", "usd") if k in written]
+    extra += [f"{len(written[k])} files in {getattr(args, k)}" for k in ("bvh", "humanml3d") if k in written]
+    print(f"wrote {written['out']}" + (f" ({up_axis}-up)" if up_axis != "Z" else "") + (", " + ", ".join(extra) if extra else ""))
+    return 0

@@ -1,0 +1,589 @@
+"""Motion Physics Refinement with imitation selection: what ``morph-warp refine`` does.
+
+Flow of :func:`refine_motions` (every clip, in batches of parallel simulated worlds):
+  the input clips (Z-up metres, any frame rate) -> preprocessing (paper's Alg. 1: tilt correction,
+  frame 0 onto the floor; the tilt threshold training used) -> reference clips at the policy rate
+  (resampled, retargeted onto the SMPL humanoid by inverse kinematics: ``sim.reference``) ->
+  ``ImitationEnv`` in evaluation mode (no automatic resets, no hard-negative sampling, starts at the
+  first frame) -> world w starts at the first frame of its clip and follows the policy's *mean*
+  action for ``length - 1`` policy steps; the simulated body transforms are recorded at every frame
+  the world is still inside its clip (worlds that reach their end are held at the last frame by the
+  env while the batch's longer clips go on) -> a world whose env ``terminated`` fires (MPJPE above
+  the env's ``max_mpjpe_m``, or a non-finite state) has *failed*: its frames before that step are
+  kept and the clip is never accepted -> the simulated motion (body j is SMPL joint j; local
+  rotations from the body orientations) resampled back to the input's frame rate -> imitation
+  selection: MPJPE (mm, ``metrics.mpjpe_mm``) between the preprocessed input and the refined motion;
+  below ``tau`` (metres) keeps the refined motion (``accepted``), else the input. IFR is the share of
+  clips not accepted. Metrics (``metrics.motion_metrics``) of the input, the refined and the selected
+  motion are computed on the CPU.
+
+Refinement is deterministic: the policy's mean action, fixed starts, no sampling; the same inputs,
+checkpoint, batch size, seed and device give identical outputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from morph_warp.errors import InputError
+
+DEFAULT_TAU_M = 0.5
+DEFAULT_BATCH = 256
+# input formats whose files are Y-up (HumanML3D, MDM, features263, BVH); the rest are Z-up
+Y_UP_FORMATS = frozenset({"humanml3d", "mdm", "features263", "bvh"})
+METRIC_KEYS = ("penetrate_mm", "float_mm", "skate_mm", "pfc", "jitter", "bone_std_mm")
+_NO_FAILURE = 1 << 30
+# how many policy steps pass between checks whether every world of a batch is done (a host sync on CUDA)
+_DONE_CHECK_EVERY = 8
+
+
+@dataclass
+class SimulatedClip:
+    """The simulation of one clip at the policy rate.
+
+    Attributes:
+        body_q: (F, 24, 7) float32 simulated body transforms (px, py, pz, qx, qy, qz, qw), world Z-up m,
+            frame 0 the reference's first frame; F = the clip's length at the policy rate, or the
+            frames before the failing step.
+        failed: the env terminated the world before the clip's end.
+        reference_pos: (L, 24, 3) float32 reference body origins at the policy rate (L = clip length).
+        terms: optional (F, 6) float32 reward terms (env's unweighted rot, pos, vel, angvel, energy, then
+            the weighted total) of the step that produced each frame (zeros at frame 0).
+        mpjpe_m: optional (F,) float32 env MPJPE (metres) of each frame (0 at frame 0).
+    """
+
+    body_q: np.ndarray
+    failed: bool
+    reference_pos: np.ndarray
+    terms: np.ndarray | None = None
+    mpjpe_m: np.ndarray | None = None
+
+
+@dataclass
+class RefineResult:
+    """What :func:`refine_motions` returns.
+
+    Attributes:
+        clips: one ``morph_warp.motion.formats.refined.RefinedClip`` per input clip (Z-up).
+        inputs: the input Motions as given.
+        simulated: the per-clip simulations (policy rate), in input order.
+        tau_m: the imitation-selection threshold used (metres).
+        control_hz: the policy rate (Hz).
+        timings: wall seconds of ``prepare_s``, ``env_build_s``, ``simulate_s``, ``metrics_s``, ``total_s``.
+        settings: run settings (checkpoint, device, batch, seed...) for the output file's metadata.
+    """
+
+    clips: list
+    inputs: list
+    simulated: list
+    tau_m: float
+    control_hz: float
+    timings: dict
+    settings: dict = field(default_factory=dict)
+
+    def selected_motions(self) -> list:
+        """The selected motion of each clip: the refined Motion when accepted, else the input as given."""
+        return [c.refined_motion() if c.accepted else m for c, m in zip(self.clips, self.inputs)]
+
+    def summary(self) -> dict:
+        """Counts, IFR, mean MPJPE and mean metrics before/after (see :func:`summarize`)."""
+        return summarize(self.clips, self.tau_m)
+
+    def simulated_seconds(self) -> float:
+        """Seconds of motion simulated (frames actually stepped, at the policy rate)."""
+        return float(sum(s.body_q.shape[0] for s in self.simulated)) / self.control_hz
+
+
+def _mean(values) -> float | None:
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return sum(vals) / len(vals) if vals else None
+
+
+def summarize(clips, tau_m: float) -> dict:
+    """Summary of refined clips.
+
+    Returns:
+        dict: ``clips``, ``accepted``, ``rejected``, ``failed`` (counts), ``ifr`` (rejected / clips),
+        ``tau_m``, ``mpjpe_mm_accepted`` and ``mpjpe_mm_all`` (means, None when empty), and
+        ``before`` / ``after`` / ``refined_accepted`` — means of each metric in ``METRIC_KEYS`` over
+        all clips' inputs / selected motions / the accepted clips' refined motions.
+    """
+    n = len(clips)
+    accepted = [c for c in clips if c.accepted]
+    return {
+        "clips": n,
+        "accepted": len(accepted),
+        "rejected": n - len(accepted),
+        "failed": sum(1 for c in clips if c.failed),
+        "ifr": (n - len(accepted)) / n if n else None,
+        "tau_m": float(tau_m),
+        "mpjpe_mm_accepted": _mean(c.mpjpe_mm for c in accepted),
+        "mpjpe_mm_all": _mean(c.mpjpe_mm for c in clips),
+        "before": {k: _mean(c.metrics_before.get(k) for c in clips) for k in METRIC_KEYS},
+        "after": {k: _mean(c.metrics_after.get(k) for c in clips) for k in METRIC_KEYS},
+        "refined_accepted": {k: _mean(c.metrics_after.get(k) for c in accepted) for k in METRIC_KEYS},
+    }
+
+
+# ------------------------------------------------------------------------------------------ validation
+
+
+def check_device(device: str) -> None:
+    """Refuse a device that torch or Warp cannot use (InputError on ``--device``)."""
+    import torch
+
+    from morph_warp.kernels.runtime import warp_device
+
+    try:
+        torch.device(device)
+        warp_device(device)
+    except (RuntimeError, ValueError) as err:
+        raise InputError("--device", str(err).split("\n")[0]) from None
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
+        raise InputError("--device", "this torch build has no CUDA")
+
+
+def read_inputs(paths, format: str | None = None, fps: float | None = None) -> list:
+    """Every clip of the motion files ``paths`` (``morph_warp.motion.formats.read_motions``).
+
+    Raises:
+        InputError: unreadable files, no clips, or a clip shorter than the 4 frames the metrics need.
+    """
+    from morph_warp.metrics.physical import MIN_FRAMES
+    from morph_warp.motion.formats import read_motions
+
+    clips = []
+    for path in paths:
+        for clip in read_motions(path, format=format, fps=fps):
+            if clip.frame_count < MIN_FRAMES:
+                raise InputError(path, f"clip {clip.name!r} has {clip.frame_count} frames; refine needs at least {MIN_FRAMES}")
+            clips.append(clip)
+    if not clips:
+        raise InputError(None, "the input files hold no clips")
+    return clips
+
+
+def input_up_axis(motions) -> str:
+    """"Y" when every clip came from a Y-up file (HumanML3D, MDM, features263, BVH, a Y-up refine
+    output), "Z" when every one came from a Z-up file; InputError when they mix."""
+    axes = set()
+    for m in motions:
+        src = m.source or {}
+        axes.add(src["up_axis"] if src.get("up_axis") in ("Y", "Z") else ("Y" if src.get("format") in Y_UP_FORMATS else "Z"))
+    if len(axes) > 1:
+        raise InputError("--keep-convention", "the inputs mix Y-up and Z-up formats; refine them separately")
+    return axes.pop() if axes else "Z"
+
+
+# ---------------------------------------------------------------------------------------- simulation
+
+
+def _env_config(policy, world_count: int, seed: int):
+    return dataclasses.replace(policy.env_config, world_count=int(world_count), auto_reset=False, hard_negative=False,
+                               random_start=False, seed=int(seed) % 200_000)
+
+
+def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, progress=None) -> list[SimulatedClip]:
+    """Simulate worlds 0..count-1 on ``clips`` (the rest of the worlds repeat a clip and are ignored).
+
+    Every ``_DONE_CHECK_EVERY`` steps the host checks which worlds are done (past their clip's end or
+    failed): ``progress(newly_done)`` is told, and the batch stops once all are.
+    """
+    import torch
+    import warp as wp
+
+    ref = env.reference
+    n, b = env.world_count, env.body_count
+    lengths = ref.clip_length[clips].astype(np.int64)
+    steps = int(lengths[:count].max())
+    obs = env.start_clips(clips)
+    device = obs.device
+    length_t = torch.as_tensor(lengths, device=device)
+    real = torch.arange(n, device=device) < count
+    fail_step = torch.full((n,), _NO_FAILURE, dtype=torch.int64, device=device)
+    body = torch.empty((steps, n, b, 7), dtype=torch.float32, device=device)
+    body[0] = wp.to_torch(env.state.body_q).view(n, b, 7)
+    if record:
+        terms = torch.zeros((steps, n, len(env.term_names) + 1), dtype=torch.float32, device=device)
+        mpjpe = torch.zeros((steps, n), dtype=torch.float32, device=device)
+    last, reported = 0, 0
+    for k in range(1, steps):
+        actions = torch.nan_to_num(policy.act(obs), nan=0.0, posinf=0.0, neginf=0.0)
+        obs, reward, _ = env.step(actions)
+        body[k] = wp.to_torch(env.state.body_q).view(n, b, 7)
+        if record:
+            terms[k, :, :-1] = env.terms
+            terms[k, :, -1] = reward
+            mpjpe[k] = env.mpjpe
+        newly = (env.terminated != 0) & (fail_step == _NO_FAILURE) & (k <= length_t - 1)
+        fail_step = torch.where(newly, torch.full_like(fail_step, k), fail_step)
+        last = k
+        if k % _DONE_CHECK_EVERY == 0:
+            running = int(((fail_step == _NO_FAILURE) & (length_t - 1 > k) & real).sum())
+            if progress is not None and count - running > reported:
+                progress(count - running - reported)
+                reported = count - running
+            if running == 0:
+                break
+    if progress is not None and count > reported:
+        progress(count - reported)
+    body_np = body[: last + 1].cpu().numpy()
+    fail_np = fail_step.cpu().numpy()
+    terms_np = terms[: last + 1].cpu().numpy() if record else None
+    mpjpe_np = mpjpe[: last + 1].cpu().numpy() if record else None
+    out = []
+    for w in range(count):
+        failed = bool(fail_np[w] != _NO_FAILURE)
+        kept = int(fail_np[w]) if failed else int(lengths[w])
+        start = int(ref.clip_start[clips[w]])
+        out.append(SimulatedClip(
+            body_q=body_np[:kept, w].copy(),
+            failed=failed,
+            reference_pos=ref.body_pos[start:start + int(lengths[w])].copy(),
+            terms=None if terms_np is None else terms_np[:kept, w].copy(),
+            mpjpe_m=None if mpjpe_np is None else mpjpe_np[:kept, w].copy(),
+        ))
+    return out
+
+
+def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: int = 0, record: bool = False,
+             progress=None) -> tuple[list[SimulatedClip], dict]:
+    """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
+
+    Args:
+        reference: ``sim.reference.ReferenceClips`` at the policy's control rate.
+        policy: a ``pipeline.policy.Policy``.
+        device: simulation device ("cpu", "cuda", "cuda:N").
+        batch: worlds simulated in parallel (the env has min(batch, clip count) worlds).
+        seed: seed of the env's random stream.
+        record: also keep the reward terms and env MPJPE of every frame (for a rerun recording).
+        progress: optional ``fn(newly_done)`` told how many more clips finished simulating (every few steps).
+
+    Returns:
+        (one SimulatedClip per clip in reference order, timings ``env_build_s`` and ``simulate_s``).
+
+    Raises:
+        InputError: the checkpoint's policy does not fit the environment's observations or actions.
+    """
+    import warp as wp
+
+    from morph_warp.sim.env import ImitationEnv
+
+    wp.config.enable_backward = False
+    clip_count = reference.clip_count
+    worlds = max(1, min(int(batch), clip_count))
+    t0 = time.perf_counter()
+    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
+    if (env.observation_size, env.action_size) != (policy.observation_size, policy.action_size):
+        raise InputError(policy.path, f"the policy takes {policy.observation_size} observations and gives {policy.action_size} "
+                                      f"actions; this humanoid has {env.observation_size} and {env.action_size}")
+    t1 = time.perf_counter()
+    results: list[SimulatedClip] = []
+    for start in range(0, clip_count, worlds):
+        ids = np.arange(start, min(start + worlds, clip_count))
+        clips = np.concatenate([ids, np.full(worlds - len(ids), ids[0])]).astype(np.int32)
+        results += _simulate_batch(env, policy, clips, len(ids), record, progress)
+    t2 = time.perf_counter()
+    return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1}
+
+
+# ----------------------------------------------------------------------------------- selection, metrics
+
+
+def local_rotations(global_rotations: np.ndarray, parents) -> np.ndarray:
+    """Local joint rotations (T, J, 4) xyzw from global ones (T, J, 4): conj(G_parent) * G_j (root: G_0)."""
+    from morph_warp.motion import quat
+
+    g = quat.normalize(np.asarray(global_rotations, np.float64))
+    local = g.copy()
+    for j, parent in enumerate(parents):
+        if parent >= 0:
+            local[:, j] = quat.multiply(quat.conjugate(g[:, parent]), g[:, j])
+    return local
+
+
+def refined_motion(sim: SimulatedClip, control_hz: float, fps: float, frames: int, name: str = "", condition: str = ""):
+    """The simulated motion at the input's rate, as (Motion on the SMPL neutral skeleton, body_q (T', 24, 7)).
+
+    The body orientations give the local rotations and body 0 the root translation at the policy
+    rate; they are resampled to ``fps`` (slerp / linear, ``motion.resample``) and the joints are their
+    forward kinematics (at the policy rate these are the simulated body origins). A complete clip
+    has exactly ``frames`` frames (the last one held or the extra one dropped where the two rates'
+    frame counts round differently); a failed one at most ``frames``.
+    """
+    from morph_warp.motion.kinematics import forward_kinematics
+    from morph_warp.motion.motion import Motion
+    from morph_warp.motion.resample import resample
+    from morph_warp.motion.skeleton import smpl_skeleton
+
+    sk = smpl_skeleton()
+    q = np.asarray(sim.body_q, np.float64)
+    m30 = Motion(joints=q[..., :3], fps=control_hz, rotations=local_rotations(q[..., 3:7], sk.parents),
+                 root_translation=q[:, 0, :3], skeleton=sk)
+    m = resample(m30, fps) if abs(fps - control_hz) > 1e-9 else m30
+    count = min(frames, m.frame_count) if sim.failed else frames
+    idx = np.minimum(np.arange(count), m.frame_count - 1)
+    rotations, root = m.rotations[idx].astype(np.float64), m.root_translation[idx].astype(np.float64)
+    g, p = forward_kinematics(rotations, root, sk)
+    motion = Motion(joints=p, fps=fps, rotations=rotations, root_translation=root, skeleton=sk, name=name, condition=condition)
+    return motion, np.concatenate([p, g], axis=-1).astype(np.float32)
+
+
+def _metrics_or_none(motion) -> dict | None:
+    from morph_warp.metrics import motion_metrics
+    from morph_warp.metrics.physical import MIN_FRAMES
+
+    return motion_metrics(motion, device="cpu") if motion.frame_count >= MIN_FRAMES else None
+
+
+def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict):
+    """Imitation selection of one clip: a ``RefinedClip`` (refined motion, MPJPE, accepted, metrics).
+
+    Args:
+        motion: the input clip as given (its metrics are ``metrics_before``).
+        preprocessed: the input after preprocessing (what was simulated and what MPJPE compares to).
+        sim: its simulation.
+        control_hz: the policy rate of ``sim``.
+        tau_m: accept when MPJPE (over the refined frames) is below this, metres, and the simulation
+            did not fail.
+    """
+    from morph_warp.metrics import mpjpe_mm
+    from morph_warp.motion.formats.refined import RefinedClip
+
+    refined, body_q = refined_motion(sim, control_hz, motion.fps, motion.frame_count, motion.name, motion.condition)
+    t = refined.frame_count
+    error = mpjpe_mm(preprocessed.joints[:t], refined.joints, device="cpu")
+    accepted = (not sim.failed) and error < 1000.0 * tau_m
+    metrics_refined = _metrics_or_none(refined)
+    return RefinedClip(
+        name=motion.name, condition=motion.condition, fps=motion.fps, input_joints=motion.joints,
+        refined_joints=refined.joints, refined_body_q=body_q, refined_rotations=refined.rotations,
+        refined_root_translation=refined.root_translation, mpjpe_mm=error, accepted=accepted, failed=sim.failed,
+        simulated_frames=sim.body_q.shape[0], metrics_before=metrics_before,
+        metrics_after=metrics_refined if accepted else metrics_before, metrics_refined=metrics_refined,
+        source=preprocessed.source,
+    )
+
+
+def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
+                   record: bool = False, progress=None) -> RefineResult:
+    """Refine clips with a policy (the module docstring describes the steps).
+
+    Args:
+        motions: input ``Motion`` clips (Z-up metres, at least 4 frames each).
+        policy: a ``pipeline.policy.Policy`` (on the torch device matching ``device``).
+        device: simulation device.
+        batch: parallel worlds per batch.
+        tau_m: imitation-selection threshold, metres (0 keeps every input).
+        seed: seeds torch and the env's random stream.
+        record: keep per-frame reward terms and env MPJPE in ``RefineResult.simulated`` (for rerun).
+        progress: optional ``fn(stage, count)``: ``count`` more clips are through stage "prepare"
+            (preprocessed, input metrics), "simulate" (simulation finished) or "select" (refined
+            motion resampled, MPJPE, selection, metrics).
+
+    Returns:
+        A :class:`RefineResult`.
+
+    Raises:
+        InputError: a clip the reference cannot use (shorter than 2 frames at the policy rate), or a
+            policy that does not fit the humanoid.
+    """
+    import torch
+
+    from morph_warp.metrics import motion_metrics
+    from morph_warp.motion.preprocess import preprocess
+    from morph_warp.sim.reference import build_reference
+
+    motions = list(motions)
+    if not motions:
+        raise InputError(None, "no clips to refine")
+    if not (math.isfinite(tau_m) and tau_m >= 0):
+        raise InputError("--tau", f"must be a number >= 0, got {tau_m}")
+    if int(batch) < 1:
+        raise InputError("--batch", f"must be >= 1, got {batch}")
+    report = progress or (lambda stage, count: None)
+    torch.manual_seed(int(seed))
+    control_hz = float(policy.env_config.control_hz)
+    t0 = time.perf_counter()
+    prepared, before = [], []
+    for m in motions:
+        prepared.append(preprocess(m, max_tilt_deg=policy.max_tilt_deg)[0])
+        before.append(motion_metrics(m, device="cpu"))
+        report("prepare", 1)
+    try:
+        reference = build_reference(prepared, control_hz)
+    except ValueError as err:
+        raise InputError(None, str(err)) from None
+    t1 = time.perf_counter()
+    simulated, sim_times = simulate(reference, policy, device=device, batch=batch, seed=seed, record=record,
+                                    progress=lambda count: report("simulate", count))
+    t2 = time.perf_counter()
+    clips = []
+    for m, pre, sim, mb in zip(motions, prepared, simulated, before):
+        clips.append(select_clip(m, pre, sim, control_hz, tau_m, mb))
+        report("select", 1)
+    t3 = time.perf_counter()
+    timings = {"prepare_s": t1 - t0, **sim_times, "metrics_s": t3 - t2, "total_s": t3 - t0}
+    settings = {"checkpoint": str(policy.path), "checkpoint_iteration": policy.iteration, "device": str(device),
+                "batch": int(batch), "seed": int(seed), "tau_m": float(tau_m), "control_hz": control_hz,
+                "max_tilt_deg": policy.max_tilt_deg}
+    return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
+                        timings=timings, settings=settings)
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+
+
+def file_stems(names) -> list[str]:
+    """Unique, filesystem-safe file stems for clip names (other characters become ``_``)."""
+    out, seen = [], set()
+    for i, name in enumerate(names):
+        base = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or f"clip{i:04d}"
+        stem, n = base, 2
+        while stem in seen:
+            stem, n = f"{base}_{n}", n + 1
+        seen.add(stem)
+        out.append(stem)
+    return out
+
+
+def caption_line(text: str) -> str:
+    """One HumanML3D ``texts/NAME.txt`` line: ``caption#tokens#0.0#0.0`` (the whole clip).
+
+    HumanML3D tags each token with its part of speech (``word/POS``); we have no tagger, so tokens
+    are the caption's lower-cased words tagged ``OTHER`` (the tag HumanML3D's loaders use for words
+    outside their part-of-speech list).
+    """
+    caption = " ".join(str(text).replace("#", " ").split())
+    tokens = " ".join(f"{w}/OTHER" for w in re.findall(r"[a-z0-9']+", caption.lower()))
+    return f"{caption}#{tokens}#0.0#0.0"
+
+
+def write_humanml3d(directory, motions, stems) -> list[Path]:
+    """HumanML3D folder layout: ``new_joints/NAME.npy`` (T, 22, 3) float32 Y-up metres at 20 fps
+    (resampled when a clip has another rate), ``texts/NAME.txt`` (its condition; clips without one
+    get no text file) and ``all.txt`` (the names). Returns the files written."""
+    from morph_warp.atomic import write_text_atomic
+    from morph_warp.motion.formats import humanml3d
+    from morph_warp.motion.resample import resample
+
+    directory = Path(directory)
+    written = []
+    for stem, m in zip(stems, motions):
+        m20 = resample(m, humanml3d.DEFAULT_FPS) if abs(m.fps - humanml3d.DEFAULT_FPS) > 1e-9 else m
+        written.append(humanml3d.write(directory / "new_joints" / f"{stem}.npy", [m20]))
+        if m.condition:
+            text_path = directory / "texts" / f"{stem}.txt"
+            write_text_atomic(text_path, caption_line(m.condition) + "\n")
+            written.append(text_path)
+    write_text_atomic(directory / "all.txt", "".join(f"{s}\n" for s in stems))
+    written.append(directory / "all.txt")
+    return written
+
+
+def write_bvh(directory, motions, stems) -> list[Path]:
+    """One ``DIR/NAME.bvh`` per clip (``motion.formats.bvh``: Y-up centimetres). Returns the files."""
+    from morph_warp.motion.formats import write_motions
+
+    return [write_motions(Path(directory) / f"{stem}.bvh", [m], format="bvh") for stem, m in zip(stems, motions)]
+
+
+def _held(a: np.ndarray, t: int) -> np.ndarray:
+    """``a`` (F, ...) extended to t frames by repeating its last frame."""
+    return a[np.minimum(np.arange(t), a.shape[0] - 1)]
+
+
+def rollout_trace(result: RefineResult):
+    """All clips as one ``pipeline.recording.RolloutTrace`` at the policy rate (world i = clip i).
+
+    The reference is the preprocessed, retargeted input; shorter clips (and failed ones after their
+    last simulated frame) hold their last frame. Rewards and MPJPE at frame k are those of the step
+    that produced it (zero at frame 0). Needs ``refine_motions(record=True)``.
+    """
+    from morph_warp.kernels.imitation import REWARD_TERMS
+    from morph_warp.motion.skeleton import smpl_skeleton
+    from morph_warp.pipeline.recording import RolloutTrace
+
+    sims = result.simulated
+    if any(s.terms is None for s in sims):
+        raise ValueError("the refinement was run without record=True")
+    t = max(max(s.reference_pos.shape[0], s.body_q.shape[0]) for s in sims)
+    return RolloutTrace(
+        reference_pos=np.stack([_held(s.reference_pos, t) for s in sims], 1).astype(np.float32),
+        simulated_body_q=np.stack([_held(s.body_q, t) for s in sims], 1).astype(np.float32),
+        rewards=np.stack([_held(s.terms, t) for s in sims], 1).astype(np.float32),
+        reward_names=tuple(REWARD_TERMS) + ("total",),
+        mpjpe_mm=1000.0 * np.stack([_held(s.mpjpe_m, t) for s in sims], 1).astype(np.float32),
+        world_ids=tuple(range(len(sims))),
+        parents=np.asarray(smpl_skeleton().parents),
+        fps=result.control_hz,
+    )
+
+
+def report_dict(result: RefineResult) -> dict:
+    """The ``--json`` report: per clip verdicts and metrics, the summary, settings and timings."""
+    clips = [{"name": c.name, "condition": c.condition, "frames": int(c.input_joints.shape[0]), "fps": c.fps,
+              "refined_frames": int(c.refined_joints.shape[0]), "simulated_frames": c.simulated_frames,
+              "accepted": c.accepted, "failed": c.failed, "mpjpe_mm": c.mpjpe_mm, "before": c.metrics_before,
+              "after": c.metrics_after, "refined": c.metrics_refined} for c in result.clips]
+    sim_s = result.simulated_seconds()
+    speed = {"simulated_motion_s": sim_s, "simulate_wall_s": result.timings["simulate_s"],
+             "real_time_factor": sim_s / result.timings["simulate_s"] if result.timings["simulate_s"] > 0 else None}
+    return {"clips": clips, "summary": result.summary(), "settings": result.settings, "timings": result.timings,
+            "speed": speed}
+
+
+def write_outputs(result: RefineResult, out, up_axis: str = "Z", json_path=None, rerun=None, usd=None, bvh=None,
+                  humanml3d=None) -> dict:
+    """Write the refine outputs; ``out`` (the refined ``.npz``) last, so it exists only if all succeeded.
+
+    Args:
+        result: what :func:`refine_motions` returned.
+        out: the refined ``.npz`` (``motion.formats.refined`` schema), written atomically.
+        up_axis: "Z" or "Y", the frame of ``out`` and of the USD stage (BVH and HumanML3D are Y-up by
+            their formats; the rerun recording is Z-up).
+        json_path: optional ``--json`` report (:func:`report_dict`).
+        rerun: optional ``.rrd``: input and refined skeletons side by side, contacts, rewards, MPJPE.
+        usd: optional ``.usda``/``.usdc``/``.usd`` UsdSkel animation of the selected motions.
+        bvh: optional directory: one BVH per selected motion.
+        humanml3d: optional directory: HumanML3D layout of the selected motions (:func:`write_humanml3d`).
+
+    Returns:
+        {"out": path, "json"/"rerun"/"usd": path, "bvh"/"humanml3d": [paths]} of what was written.
+    """
+    import json
+
+    from morph_warp import __version__
+    from morph_warp.atomic import write_text_atomic
+    from morph_warp.motion.formats import refined as refined_format
+
+    selected = result.selected_motions()
+    stems = file_stems(m.name for m in selected)
+    written = {}
+    if bvh is not None:
+        written["bvh"] = write_bvh(bvh, selected, stems)
+    if humanml3d is not None:
+        written["humanml3d"] = write_humanml3d(humanml3d, selected, stems)
+    if usd is not None:
+        from morph_warp.pipeline.usd_export import write_usd
+
+        infos = [{"accepted": c.accepted, "failed": c.failed, "mpjpe_mm": c.mpjpe_mm} for c in result.clips]
+        written["usd"] = write_usd(usd, selected, up_axis=up_axis, infos=infos)
+    if rerun is not None:
+        from morph_warp.pipeline.recording import write_rrd
+
+        written["rerun"] = write_rrd(rollout_trace(result), rerun, app_id="morph-warp-refine")
+    if json_path is not None:
+        report = refined_format.json_safe(report_dict(result))
+        write_text_atomic(json_path, json.dumps(report, indent=2, allow_nan=False) + "\n")
+        written["json"] = Path(json_path)
+    meta = {**result.settings, "ifr": result.summary()["ifr"], "up_axis": up_axis, "morph_warp_version": __version__}
+    written["out"] = refined_format.write(out, result.clips, meta=meta, up_axis=up_axis)
+    return written
