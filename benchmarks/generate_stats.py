@@ -15,8 +15,10 @@ For each category, ``--per-label`` clean clips of ``--seconds`` are generated (s
   decomposition), averaged over the group's joints; the largest axis is reported;
 - metrics (``morph_warp.metrics.motion_metrics``): Penetrate, Float, Skate, jitter.
 
-Over the clips of a label the 10th/50th/90th percentiles are reported. Writes
-``benchmarks/results/<--name>.json`` and prints a table.
+Over the clips of a label the 10th/50th/90th percentiles are reported. Then the artifact
+signatures: every artifact of ``morph_warp.motion.artifacts`` at its default strength is applied to
+the first ``--artifact-clips`` clips of every label, and the mean metrics are compared with the same
+clips clean. Writes ``benchmarks/results/<--name>.json`` and prints both tables.
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--artifact-clips", type=int, default=2, help="clips per label for the artifact table")
     parser.add_argument("--name", default="generate_stats")
     args = parser.parse_args(argv)
 
@@ -76,11 +79,14 @@ def main(argv=None) -> int:
 
     labels = {}
     rows = []
+    sample = []  # clean clips for the artifact table
     for k, category in enumerate(CATEGORIES):
         per_clip, captions = [], set()
         for i in range(args.per_label):
             spec = sample_spec(clip_rng(args.seed, k * 100_000 + i), category, args.seconds, args.fps)
             motion = build_clip(spec)
+            if i < args.artifact_clips:
+                sample.append(motion)
             m = motion_metrics(motion)
             per_clip.append({**clip_stats(motion), "penetrate_mm": m["penetrate_mm"], "float_mm": m["float_mm"],
                              "skate_mm": m["skate_mm"], "jitter": m["jitter"]})
@@ -95,15 +101,41 @@ def main(argv=None) -> int:
                      s["range_knee_deg"]["p50"], s["range_shoulder_deg"]["p50"], s["range_elbow_deg"]["p50"],
                      s["float_mm"]["mean"], s["penetrate_mm"]["mean"], s["skate_mm"]["mean"], len(captions)])
         print(f"{category}: done", flush=True)
+    signatures = artifact_signatures(sample, args.seed)
     payload = {**_report.environment("cpu"), "per_label": args.per_label, "seconds": args.seconds, "fps": args.fps,
-               "seed": args.seed, "labels": labels}
+               "seed": args.seed, "labels": labels, "artifact_clips": len(sample), "artifact_signatures": signatures}
     path = _report.write_result(args.name, payload)
     print(_report.format_table(
         ["label", "v p10", "v p50", "v p90", "z min", "z max", "hip deg", "knee deg", "shoulder deg", "elbow deg",
          "float mm", "pen mm", "skate mm", "captions"], rows))
-    print(f"speeds m/s (clip means), pelvis heights m (medians of clip min/max), angle ranges degrees (medians); "
-          f"wrote {path}")
+    print("speeds m/s (clip means), pelvis heights m (medians of clip min/max), angle ranges degrees (medians)")
+    keys = ("penetrate_mm", "float_mm", "skate_mm", "jitter", "bone_std_mm")
+    print(_report.format_table(
+        ["artifact", "strength", "pen mm", "float mm", "skate mm", "jitter m/s3", "bone std mm", "frames"],
+        [[r["artifact"], f"{r['strength']:g} {r['unit']}".strip(), *[r[k] for k in keys], r["frames"]]
+         for r in signatures]))
+    print(f"artifacts at their default strengths on {len(sample)} clips (means); wrote {path}")
     return 0
+
+
+def artifact_signatures(clips, seed: int) -> list:
+    """Mean metrics of ``clips`` clean and with each artifact at its default strength."""
+    from morph_warp.metrics import motion_metrics
+    from morph_warp.motion.artifacts import ARTIFACTS, ORDER, apply_artifacts
+
+    keys = ("penetrate_mm", "float_mm", "skate_mm", "jitter", "bone_std_mm")
+    rows = []
+    for name in ("clean",) + ORDER:
+        metrics, frames = [], 0
+        for i, clip in enumerate(clips):
+            noisy = clip if name == "clean" else apply_artifacts(
+                clip, {name: ARTIFACTS[name].default}, np.random.default_rng([seed, i, 2]))
+            metrics.append(motion_metrics(noisy))
+            frames += noisy.frame_count
+        rows.append({"artifact": name, "strength": 0.0 if name == "clean" else ARTIFACTS[name].default,
+                     "unit": "" if name == "clean" else ARTIFACTS[name].unit, "frames": frames,
+                     **{k: float(np.mean([m[k] for m in metrics])) for k in keys}})
+    return rows
 
 
 if __name__ == "__main__":

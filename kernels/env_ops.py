@@ -80,6 +80,9 @@ def combine_reward_kernel(
     term_weights: wp.array[float],
     terminated: wp.array[wp.int32],
     truncated: wp.array[wp.int32],
+    energy_term: int,
+    energy_clip: float,
+    energy_grace: int,
     # outputs
     reward: wp.array[float],
     done: wp.array[wp.int32],  # in: last step's done; out: this step's
@@ -87,16 +90,22 @@ def combine_reward_kernel(
     episode_length: wp.array[wp.int32],
 ):
     w = wp.tid()
-    r = float(0.0)
-    for k in range(terms.shape[1]):
-        r += term_weights[k] * terms[w, k]
-    reward[w] = r
     # a world that was done last step was reset since: its episode starts over
     ret = episode_return[w]
     length = episode_length[w]
     if done[w] != 0:
         ret = 0.0
         length = 0
+    r = float(0.0)
+    for k in range(terms.shape[1]):
+        v = terms[w, k]
+        if k == energy_term:
+            # the energy term is bounded below, and ignored while the reference-state start settles
+            v = wp.max(v, -energy_clip)
+            if length < energy_grace:
+                v = 0.0
+        r += term_weights[k] * v
+    reward[w] = r
     done[w] = wp.where(terminated[w] != 0 or truncated[w] != 0, 1, 0)
     episode_return[w] = ret + r
     episode_length[w] = length + 1
@@ -160,6 +169,19 @@ def apply_actions_numpy(actions, ref_q, frame, clip_last, lower, upper, coords, 
         f = np.minimum(frame + 1, clip_last)
         t = ref_q.reshape(-1, coords)[f, hinge_start : hinge_start + h] + scale * actions
     return np.clip(t, lower, upper)
+
+
+def combine_reward_numpy(terms, term_weights, terminated, truncated, done_before, return_before, length_before,
+                         energy_term, energy_clip, energy_grace):
+    """-> (reward, done, episode_return, episode_length) as ``combine_reward_kernel`` computes them."""
+    restart = done_before != 0
+    ret = np.where(restart, 0.0, return_before)
+    length = np.where(restart, 0, length_before)
+    t = terms.astype(np.float64).copy()
+    t[:, energy_term] = np.where(length < energy_grace, 0.0, np.maximum(t[:, energy_term], -energy_clip))
+    reward = t @ term_weights
+    done = ((terminated != 0) | (truncated != 0)).astype(np.int32)
+    return reward, done, ret + reward, length + 1
 
 
 def reset_state_numpy(frame, ref_q, ref_qd, root_com, coords, dofs):

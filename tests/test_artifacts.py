@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from morph_warp.metrics import motion_metrics
+from morph_warp.motion import quat
 from morph_warp.motion.artifacts import (
     ARTIFACTS,
     ORDER,
@@ -110,12 +111,11 @@ def test_lean_tilts_the_body(idle):
     tilted = _apply(idle, lean=12.0)
     assert first_frame_tilt(tilted.joints)[0] == pytest.approx(12.0, abs=3.0)
     assert base < 3.0
-    # forwards: the head moves towards the facing direction
-    facing = tilted.joints[0, 0, :2] - idle.joints[0, 0, :2]
+    # about the pelvis, forwards: the pelvis stays, the head moves towards the facing direction
+    facing = quat.rotate(idle.rotations[0, 0].astype(np.float64), np.array([0.0, -1.0, 0.0]))[:2]
     head_move = tilted.joints[0, 15, :2] - idle.joints[0, 15, :2]
-    forward = -np.array([np.sin(0), np.cos(0)])
-    assert np.linalg.norm(facing) < 1e-6 and np.linalg.norm(head_move) > 0.05
-    assert forward.shape == (2,)
+    assert np.allclose(tilted.joints[:, 0], idle.joints[:, 0], atol=1e-6)
+    assert head_move @ facing / np.linalg.norm(facing) > 0.08  # ~0.45 m above the pelvis x sin(12 deg)
 
 
 def test_records_follow_the_fixed_order_and_survive_a_file(tmp_path, walk):

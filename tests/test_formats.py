@@ -296,5 +296,5 @@ def test_detection_by_content_without_extension(tmp_path):
 
 
 def test_registry_lists_readers_and_writers():
-    assert set(FORMATS) == {"humanml3d", "features263", "mdm", "amass", "ours", "bvh"}
+    assert set(FORMATS) == {"humanml3d", "features263", "mdm", "amass", "ours", "bvh", "refined"}
     assert {n for n, s in FORMATS.items() if s.write is not None} == {"humanml3d", "ours", "bvh"}

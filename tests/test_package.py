@@ -11,10 +11,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_help_is_instant_and_lists_only_built_commands():
     out = subprocess.run([sys.executable, "-m", "morph_warp", "--help"], capture_output=True, text=True, check=True)
-    assert "eval" in out.stdout
-    # commands that are not built yet must be absent, not stubs
-    for absent in ("refine",):
-        assert absent not in out.stdout.split("COMMAND", 1)[1].split("options")[0]
+    listed = out.stdout.split("COMMAND", 1)[1].split("options")[0]
+    for command in ("eval", "train", "view", "refine"):
+        assert command in listed
     code = "import sys, morph_warp.cli.main as m; m.build_parser(); print(sorted(k for k in sys.modules if k.split('.')[0] in ('warp','newton','torch')))"
     mods = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert mods == "[]", f"--help imports heavy modules: {mods}"

@@ -12,7 +12,7 @@ from morph_warp.motion import quat
 from morph_warp.motion.body_shapes import smpl_body_shapes
 from morph_warp.motion.formats import read_motions
 from morph_warp.motion.kinematics import forward_kinematics, pose_bodies
-from morph_warp.motion.procedural import CATEGORIES, build_clip, build_timeline, clip_rng, generate_clip, sample_spec
+from morph_warp.motion.procedural import CATEGORIES, build_timeline, clip_rng, generate_clip, sample_spec
 from morph_warp.motion.procedural.actions import REACH_TARGETS
 from morph_warp.motion.procedural.arms import arm_angles, shoulder_point
 from morph_warp.motion.procedural.build import build_motion

@@ -81,7 +81,8 @@ def test_end_to_end_refine_selects_and_reports(full_run):
     from morph_warp.motion.preprocess import preprocess
 
     text = full_run["stdout"]
-    for part in ("before (input)", "after (selected)", "Penetrate mm", "Float mm", "Skate mm", "PFC", "MPJPE mm", "IFR", "x real time"):
+    for part in ("before (input)", "after (selected)", "Penetrate mm", "Float mm", "Skate mm", "PFC", "MPJPE mm", "IFR",
+                 "x real time"):
         assert part in text, part
     data = _refined(full_run["out"])
     assert data.up_axis == "Z" and data.meta["tau_m"] == 0.5 and data.meta["checkpoint"].endswith("checkpoint.pt")
@@ -178,7 +179,8 @@ def _random_clip(rng, frames: int, refined_frames: int, accepted: bool, joints: 
                        refined_joints=p, refined_body_q=np.concatenate([p, g], -1), refined_rotations=rot,
                        refined_root_translation=root, mpjpe_mm=12.5, accepted=accepted, failed=refined_frames < frames,
                        simulated_frames=refined_frames * 3 // 2, metrics_before=metrics, metrics_after=metrics,
-                       metrics_refined=None if refined_frames < 4 else {"float_mm": 1.0}, source={"path": "x.npy", "fps_in": 20.0})
+                       metrics_refined=None if refined_frames < 4 else {"float_mm": 1.0},
+                       source={"path": "x.npy", "fps_in": 20.0})
 
 
 @pytest.mark.parametrize("up_axis", ["Z", "Y"])
@@ -195,8 +197,8 @@ def test_schema_round_trip(tmp_path, up_axis):
     back = fmt.read_refined(path)
     assert back.up_axis == up_axis and back.meta == {"tau_m": 0.5, "ifr": 0.5}
     for a, b in zip(clips, back.clips):
-        assert (b.name, b.condition, b.fps, b.accepted, b.failed, b.simulated_frames) == (a.name, a.condition, a.fps, a.accepted, a.failed, a.simulated_frames)
-        assert b.mpjpe_mm == a.mpjpe_mm and b.source == a.source
+        for name in ("name", "condition", "fps", "accepted", "failed", "simulated_frames", "mpjpe_mm", "source"):
+            assert getattr(b, name) == getattr(a, name), name
         assert b.metrics_before == {"penetrate_mm": a.metrics_before["penetrate_mm"], "pfc": None}
         assert b.metrics_refined == a.metrics_refined
         for name in ("input_joints", "refined_joints", "refined_body_q", "refined_rotations", "refined_root_translation"):
@@ -204,7 +206,8 @@ def test_schema_round_trip(tmp_path, up_axis):
     with np.load(path) as npz:
         assert str(npz["format"]) == fmt.FORMAT_TAG and int(npz["version"]) == fmt.VERSION and int(npz["clip_count"]) == 2
         stored = npz["clip_0000/refined_joints"]
-        np.testing.assert_allclose(stored, zup_to_yup(clips[0].refined_joints) if up_axis == "Y" else clips[0].refined_joints, atol=1e-6)
+        expected = zup_to_yup(clips[0].refined_joints) if up_axis == "Y" else clips[0].refined_joints
+        np.testing.assert_allclose(stored, expected, atol=1e-6)
         if up_axis == "Y":
             # forward kinematics on the Y-up skeleton gives the stored Y-up joints
             sk = smpl_skeleton()
@@ -324,7 +327,8 @@ def test_rerun_recording_has_both_skeletons_per_clip(full_run):
     chunks = RrdReader(full_run["dir"] / "refine.rrd").store().stream().to_chunks()
     paths = {c.entity_path for c in chunks}
     for w in (0, 1):
-        for leaf in ("reference/joints", "reference/bones", "simulated/joints", "simulated/contacts", "reward/pos", "reward/total", "mpjpe_mm"):
+        for leaf in ("reference/joints", "reference/bones", "simulated/joints", "simulated/contacts", "reward/pos",
+                     "reward/total", "mpjpe_mm"):
             assert f"/world_{w}/{leaf}" in paths, leaf
     # every clip is drawn for the longest clip's length at the policy rate (196 frames at 20 fps -> 294 at 30 Hz)
     rows = sum(c.num_rows for c in chunks if c.entity_path == "/world_1/simulated/joints")
@@ -415,3 +419,19 @@ def test_input_up_axis():
         input_up_axis([a, b])
     a.source = {"format": "refined", "up_axis": "Z"}
     assert input_up_axis([a, b]) == "Z"
+
+
+def test_slimmed_checkpoint_without_optimiser_loads_the_same_policy(files, tmp_path):
+    import torch
+
+    from morph_warp.pipeline.policy import load_policy
+
+    ckpt = torch.load(files["checkpoint"], map_location="cpu", weights_only=True)
+    ckpt["runner"]["ppo"].pop("optimizer")  # what scripts/export_policy.py drops for the bundled default
+    torch.save(ckpt, tmp_path / "slim.pt")
+    full, slim = load_policy(files["checkpoint"]), load_policy(tmp_path / "slim.pt")
+    assert (slim.observation_size, slim.action_size) == (full.observation_size, 69) and slim.iteration == 1
+    assert slim.env_config.gains == full.env_config.gains and slim.normalizer is not None
+    obs = torch.randn(3, full.observation_size)
+    torch.testing.assert_close(slim.act(obs), full.act(obs))
+    assert not torch.equal(full.act(obs), full.actor_critic.act_inference(obs)), "observations are normalised first"

@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
         "per clip in manifest.json.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (clips/ or joints/+texts/, manifest.json)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory (clips/ or joints/ + texts/, and manifest.json)")
     p.add_argument("--count", type=int, required=True, metavar="N", help="number of clips")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="set seed (clip i depends only on seed and i)")
     p.add_argument("--labels", nargs="+", metavar="CATEGORY", default=None,
@@ -91,7 +92,8 @@ def run(args) -> int:
     if not fps > 0:
         raise InputError("--fps", f"must be > 0, got {fps}")
     if args.format == "humanml3d" and fps != HUMANML3D_FPS:
-        raise InputError("--fps", f"HumanML3D joint files are read as {HUMANML3D_FPS:g} fps; use --fps 20 or --format ours")
+        raise InputError("--fps", f"HumanML3D joint files are read as {HUMANML3D_FPS:g} fps; "
+                         "use --fps 20 or --format ours")
     config = SetConfig(out=out, count=args.count, seed=args.seed, categories=categories, seconds=args.seconds,
                        fps=fps, artifacts=_artifacts(args.artifacts, args.clean_share), clean_share=args.clean_share,
                        format=args.format)

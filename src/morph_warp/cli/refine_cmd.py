@@ -37,12 +37,15 @@ def add_parser(sub) -> None:
     p.add_argument("--device", default="cpu", help="simulation and policy device: cpu, cuda, cuda:N (default: cpu)")
     p.add_argument("--batch", type=int, default=256, help="clips simulated in parallel worlds (default: 256, or the clip count)")
     p.add_argument("--tau", type=float, default=0.5,
-                   help="imitation selection: keep the refined motion when its MPJPE to the input is below this, metres (default: 0.5)")
+                   help="imitation selection: keep the refined motion when its MPJPE to the input is below this, "
+                        "metres (default: 0.5)")
     p.add_argument("--seed", type=int, default=0, help="seed of torch and the simulator's random stream (default: 0)")
     p.add_argument("--json", metavar="REPORT", default=None, help="also write per-clip verdicts, metrics and timings as JSON")
     p.add_argument("--rerun", metavar="FILE.rrd", default=None,
-                   help="record input and refined skeletons side by side, foot contacts, rewards and MPJPE per clip (rerun viewer)")
-    p.add_argument("--usd", metavar="FILE.usda", default=None, help="also write the selected motions as UsdSkel animations (.usda, .usdc, .usd)")
+                   help="record input and refined skeletons side by side, foot contacts, rewards and MPJPE per clip "
+                        "(rerun viewer)")
+    p.add_argument("--usd", metavar="FILE.usda", default=None,
+                   help="also write the selected motions as UsdSkel animations (.usda, .usdc, .usd)")
     p.add_argument("--bvh", metavar="DIR", default=None, help="also write one BVH file per selected motion into DIR")
     p.add_argument("--humanml3d", metavar="DIR", default=None,
                    help="also write the selected motions in HumanML3D layout (DIR/new_joints/NAME.npy at 20 fps, "

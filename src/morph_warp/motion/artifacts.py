@@ -237,7 +237,10 @@ def random_artifacts(rng: np.random.Generator, clean_share: float = 0.2, probabi
     for name in ORDER:
         if rng.random() < probability:
             info = ARTIFACTS[name]
-            chosen[name] = float(rng.choice([1.5, 1.0 / 1.5])) if name == "fps_mismatch" else float(rng.uniform(info.low, info.high))
+            if name == "fps_mismatch":
+                chosen[name] = float(rng.choice([1.5, 1.0 / 1.5]))
+            else:
+                chosen[name] = float(rng.uniform(info.low, info.high))
     if "float" in chosen and "sink" in chosen:
         del chosen["sink" if rng.random() < 0.5 else "float"]
     if not chosen:

@@ -78,7 +78,8 @@ def mirror(motion: Motion, replant_feet: bool = True) -> Motion:
     rotations = root = None
     if motion.rotations is not None:
         k = motion.rotations.shape[1]
-        rotations = motion.rotations[:, np.asarray(SMPL_MIRROR[:k])].astype(np.float64) * np.array([1.0, -1.0, -1.0, 1.0])
+        reflect = np.array([1.0, -1.0, -1.0, 1.0])  # a rotation seen in the mirror x -> -x
+        rotations = motion.rotations[:, np.asarray(SMPL_MIRROR[:k])].astype(np.float64) * reflect
         root = motion.root_translation * flip
         joints = _fk_joints(rotations, root, motion)
     out = motion.copy(joints=joints, rotations=rotations, root_translation=root,

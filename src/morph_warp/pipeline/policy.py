@@ -116,7 +116,8 @@ def load_policy(path, device="cpu") -> Policy:
     except ValueError as err:
         raise InputError(path, str(err).split("\n")[0]) from None
     except Exception as err:  # torch.load's errors for foreign or truncated files vary by version
-        raise InputError(path, f"unreadable checkpoint ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})") from None
+        first_line = str(err).splitlines()[0] if str(err) else ""
+        raise InputError(path, f"unreadable checkpoint ({type(err).__name__}: {first_line})") from None
     try:
         config = dict(data["config"])
         ppo_state = data["runner"]["ppo"]

@@ -17,8 +17,9 @@ Flow of :func:`refine_motions` (every clip, in batches of parallel simulated wor
   clips not accepted. Metrics (``metrics.motion_metrics``) of the input, the refined and the selected
   motion are computed on the CPU.
 
-Refinement is deterministic: the policy's mean action, fixed starts, no sampling; the same inputs,
-checkpoint, batch size, seed and device give identical outputs.
+Nothing is sampled (the policy's mean action, fixed starts): on the CPU the same inputs,
+checkpoint, batch size, seed and device give bitwise identical outputs (``tests/test_refine.py``).
+On CUDA that also needs the simulator's kernels to be reproducible, which is not verified here.
 """
 
 from __future__ import annotations
@@ -171,8 +172,8 @@ def read_inputs(paths, format: str | None = None, fps: float | None = None) -> l
 
 
 def input_up_axis(motions) -> str:
-    """"Y" when every clip came from a Y-up file (HumanML3D, MDM, features263, BVH, a Y-up refine
-    output), "Z" when every one came from a Z-up file; InputError when they mix."""
+    """The up axis of the files the clips came from: "Y" for HumanML3D, MDM, features263, BVH and
+    Y-up refine outputs, "Z" for the others (AMASS, ours). InputError when the clips mix the two."""
     axes = set()
     for m in motions:
         src = m.source or {}

@@ -59,6 +59,12 @@ class EnvConfig:
     """weight of the angular velocity term"""
     w_energy: float = 0.0005
     """weight of the energy term (-sum |tau * qdot|, watts)"""
+    energy_clip_w: float = 2000.0
+    """the energy term counts at most this much power (W) per step: falling or exploding worlds reached 1e6 W
+    (weighted -500) in an H100 run and drowned the imitation terms"""
+    energy_grace_steps: int = 3
+    """policy steps after a reset during which the energy term is not counted (as PHC): reference state starts
+    come with velocities the PD drives do not match yet"""
     gains: str = "phc"
     """PD gain table: 'phc' or 'morph' (Morph's code). PHC's stiffer ankles hold an open-loop standing
     reference better: MPJPE after 0.83 s of zero residual actions 27 mm vs 51 mm (CPU, tests/test_env.py)"""
@@ -156,16 +162,25 @@ class ImitationEnv:
         self._articulation_mask = wp.zeros(n, dtype=wp.bool, device=d)
         self._graph = None
         self._bind_torch()
-        # Warp work runs on torch's current stream: the learner's reads of obs/reward and writes of
-        # actions are then ordered with the env's kernels without host synchronisation.
-        self._stream = None
+        # Warp runs on its own stream (graph capture is impossible on torch's legacy default stream);
+        # stream waits order it with the learner's torch work on the shared tensors, without host sync.
+        self._torch_stream = self._warp_stream = None
         if self.device.is_cuda:
             import torch
 
-            self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.obs.device))
+            self._torch_stream = wp.stream_from_torch(torch.cuda.current_stream(self.obs.device))
+            self._warp_stream = wp.get_stream(self.device)
 
+    @contextlib.contextmanager
     def _on_stream(self):
-        return wp.ScopedStream(self._stream) if self._stream is not None else contextlib.nullcontext()
+        """Device work after torch's pending writes (actions, weights), and torch's reads after it."""
+        if self._warp_stream is None:
+            yield
+            return
+        self._warp_stream.wait_stream(self._torch_stream)
+        with wp.ScopedStream(self._warp_stream):
+            yield
+        self._torch_stream.wait_stream(self._warp_stream)
 
     # ------------------------------------------------------------------ torch views
     def _bind_torch(self):
@@ -234,7 +249,9 @@ class ImitationEnv:
             (lay.joint_coord_count, lay.joint_dof_count, lay.hinge_coord_start, lay.hinge_dof_start),
             (w.model.joint_target_ke, w.model.joint_target_kd, cfg.k_rot, cfg.k_pos, cfg.k_vel, cfg.k_angvel),
             cfg.max_mpjpe_m, (self._terms, self._mpjpe, self._terminated, self._truncated), device=d)
-        wp.launch(env_ops.combine_reward_kernel, dim=n, inputs=[self._terms, self._term_weights, self._terminated, self._truncated],
+        wp.launch(env_ops.combine_reward_kernel, dim=n,
+                  inputs=[self._terms, self._term_weights, self._terminated, self._truncated,
+                          imitation.REWARD_TERMS.index("energy"), float(cfg.energy_clip_w), int(cfg.energy_grace_steps)],
                   outputs=[self._reward, self._done, self._episode_return, self._episode_length], device=d)
         if cfg.hard_negative:
             sampling.update_weights(self._terminated, self._world_clip, self._clip_failed, self._weights, device=d)

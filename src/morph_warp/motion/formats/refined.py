@@ -9,44 +9,44 @@ Schema, version 1 (every value a plain numpy array: ``np.load(allow_pickle=False
 T is the input's frame count, J its joints (22 or 24), T' the refined frames (T' = T unless the
 simulation failed early, then T' < T), K = 24 SMPL bodies/joints.
 
-===================================  =============  ====================================================
-key                                  dtype, shape   meaning
-===================================  =============  ====================================================
-``format``                           str, ()        ``"morph-warp-refined"``
-``version``                          int64, ()      1
-``up_axis``                          str, ()        ``"Z"`` (our frame) or ``"Y"`` (see below)
-``clip_count``                       int64, ()      N >= 1
-``meta_json``                        str, ()        JSON object: run settings (``tau_m``, ``checkpoint``,
-                                                    ``device``, ``seed``, ``control_hz``, ``ifr``, versions)
-``clip_<i>/name``                    str, ()        clip name
-``clip_<i>/condition``               str, ()        the generator's condition (text prompt, music id; "" if none)
-``clip_<i>/fps``                     float64, ()    frame rate of every per-frame array of the clip
-``clip_<i>/source_json``             str, ()        the input's ``Motion.source`` as JSON
-``clip_<i>/input_joints``            float32,       the input as read: world joint positions, metres,
-                                     (T, J, 3)      SMPL order
-``clip_<i>/joints``                  float32,       the selected motion's joints: ``refined_joints`` when
-                                     (T, J|K, 3)    accepted, else ``input_joints`` (derived, for
-                                                    readers that want only the result)
-``clip_<i>/refined_joints``          float32,       simulated body origins (body j = SMPL joint j),
-                                     (T', K, 3)     world metres: forward kinematics of
-                                                    ``refined_rotations`` on the SMPL neutral skeleton
-``clip_<i>/refined_body_q``          float32,       simulated body transforms (px, py, pz, qx, qy, qz,
-                                     (T', K, 7)     qw), world; orientation = global joint rotation
-``clip_<i>/refined_rotations``       float32,       local joint rotations (x, y, z, w), each relative
-                                     (T', K, 4)     to its parent, SMPL neutral skeleton (rest: identity)
-``clip_<i>/refined_root_translation``float32,       pelvis position, world metres
-                                     (T', 3)
-``clip_<i>/mpjpe_mm``                float64, ()    MPJPE between the preprocessed input and the refined
-                                                    motion over their T' common frames, mm
-``clip_<i>/accepted``                bool, ()       imitation selection kept the refined motion
-``clip_<i>/failed``                  bool, ()       the simulation terminated early (MPJPE > 0.5 m or a
-                                                    non-finite state); never accepted
-``clip_<i>/simulated_frames``        int64, ()      frames simulated at the policy rate before the end
-                                                    or the failure
-``clip_<i>/metrics_before_json``     str, ()        metrics of the input (``morph_warp.metrics.motion_metrics``)
-``clip_<i>/metrics_after_json``      str, ()        metrics of the selected motion
-``clip_<i>/metrics_refined_json``    str, ()        metrics of the refined motion (``null`` when T' < 4)
-===================================  =============  ====================================================
+=====================================  =============  ====================================================
+key                                    dtype, shape   meaning
+=====================================  =============  ====================================================
+``format``                             str, ()        ``"morph-warp-refined"``
+``version``                            int64, ()      1
+``up_axis``                            str, ()        ``"Z"`` (our frame) or ``"Y"`` (see below)
+``clip_count``                         int64, ()      N >= 1
+``meta_json``                          str, ()        JSON object: run settings (``tau_m``, ``checkpoint``,
+                                                      ``device``, ``seed``, ``control_hz``, ``ifr``, versions)
+``clip_<i>/name``                      str, ()        clip name
+``clip_<i>/condition``                 str, ()        the generator's condition (text prompt, music id; "" if none)
+``clip_<i>/fps``                       float64, ()    frame rate of every per-frame array of the clip
+``clip_<i>/source_json``               str, ()        the input's ``Motion.source`` as JSON
+``clip_<i>/input_joints``              float32,       the input as read: world joint positions, metres,
+                                       (T, J, 3)      SMPL order
+``clip_<i>/joints``                    float32,       the selected motion's joints: ``refined_joints`` when
+                                       (T, J|K, 3)    accepted, else ``input_joints`` (derived, for
+                                                      readers that want only the result)
+``clip_<i>/refined_joints``            float32,       simulated body origins (body j = SMPL joint j),
+                                       (T', K, 3)     world metres: forward kinematics of
+                                                      ``refined_rotations`` on the SMPL neutral skeleton
+``clip_<i>/refined_body_q``            float32,       simulated body transforms (px, py, pz, qx, qy, qz,
+                                       (T', K, 7)     qw), world; orientation = global joint rotation
+``clip_<i>/refined_rotations``         float32,       local joint rotations (x, y, z, w), each relative
+                                       (T', K, 4)     to its parent, SMPL neutral skeleton (rest: identity)
+``clip_<i>/refined_root_translation``  float32,       pelvis position, world metres
+                                       (T', 3)
+``clip_<i>/mpjpe_mm``                  float64, ()    MPJPE between the preprocessed input and the refined
+                                                      motion over their T' common frames, mm
+``clip_<i>/accepted``                  bool, ()       imitation selection kept the refined motion
+``clip_<i>/failed``                    bool, ()       the simulation terminated early (MPJPE > 0.5 m or a
+                                                      non-finite state); never accepted
+``clip_<i>/simulated_frames``          int64, ()      frames simulated at the policy rate before the end
+                                                      or the failure
+``clip_<i>/metrics_before_json``       str, ()        metrics of the input (``morph_warp.metrics.motion_metrics``)
+``clip_<i>/metrics_after_json``        str, ()        metrics of the selected motion
+``clip_<i>/metrics_refined_json``      str, ()        metrics of the refined motion (``null`` when T' < 4)
+=====================================  =============  ====================================================
 
 ``<i>`` is the clip index with four digits (``clip_0000``). Metrics JSON holds floats in the units
 of their names (``penetrate_mm``, ``float_mm``, ``skate_mm``, ``pfc``...); NaN is written as null.

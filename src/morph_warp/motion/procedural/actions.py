@@ -22,7 +22,6 @@ from morph_warp.motion.procedural.rig import (
     SPINE1,
     SPINE2,
     SPINE3,
-    TOE,
     forward_vector,
     left_vector,
     rig,
@@ -281,13 +280,12 @@ def hop(tl: Timeline, f0: int, f1: int, state: State, *, side: int = LEFT, count
     hold_up = ramp(t, start + 0.3, lifted) * (1.0 - ramp(t, t_down - 0.05, t_down + 0.4))
     lift_mask = (t > start + 0.3) & (t < t_down + 0.4)
     idx = np.nonzero(lift_mask)[0] + f0
-    carry = x[lift_mask]
-    base = state.foot_xy[free] + carry[:, None] * fwd + 0.12 * fwd * -1.0 * hold_up[lift_mask][:, None]
-    tl.foot[free, idx, :2] = base
+    up = hold_up[lift_mask]
+    # 12 cm behind its place, carried along with the hops, 25 cm up (moving with the pelvis)
+    tl.foot[free, idx, :2] = state.foot_xy[free] + (x[lift_mask] - 0.12 * up)[:, None] * fwd
     lift_z = 0.25 + (tl.height[idx] - rig().standing_height)
-    tl.foot[free, idx, 2] = np.maximum(hold_up[lift_mask] * lift_z, 0.0) + 0.045 * bump(
-        (t[lift_mask] - (start + 0.3)) / (t_down + 0.4 - start - 0.3)) * (1 - hold_up[lift_mask])
-    tl.foot_pitch[free, idx] = 0.4 * hold_up[lift_mask]
+    tl.foot[free, idx, 2] = np.maximum(up * lift_z, 0.0)
+    tl.foot_pitch[free, idx] = 0.4 * up
     tl.contact[free, idx] = False
     end_idx = np.nonzero(t >= t_down + 0.4)[0] + f0
     tl.foot[free, end_idx, :2] = state.foot_xy[free] + travel * count

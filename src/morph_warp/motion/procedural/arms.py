@@ -31,7 +31,9 @@ _Z = np.array([0.0, 0.0, 1.0])
 _MIRROR = np.array([-1.0, 1.0, 1.0])
 
 
-def arm_angles(side: int, wrist: np.ndarray, elbow_dir: np.ndarray, collar: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def arm_angles(
+    side: int, wrist: np.ndarray, elbow_dir: np.ndarray, collar: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Shoulder and elbow angles that put one wrist at its targets.
 
     Args:

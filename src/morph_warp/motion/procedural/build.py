@@ -107,7 +107,9 @@ def solve_pose(tl: Timeline) -> tuple[np.ndarray, np.ndarray]:
     return local, root
 
 
-def plant(rotations: np.ndarray, root: np.ndarray, contact: np.ndarray, fps: float, shapes=None) -> tuple[np.ndarray, np.ndarray]:
+def plant(
+    rotations: np.ndarray, root: np.ndarray, contact: np.ndarray, fps: float, shapes=None
+) -> tuple[np.ndarray, np.ndarray]:
     """Lock planted feet and put the body on the floor by moving the root (``planting`` module).
 
     Args:

@@ -218,10 +218,10 @@ def _segments(category: str, seconds: float, rng: np.random.Generator) -> list:
         return _action_clip(rng, d, "gesture", params, duration)
     if category == "dance":
         lead = _u(rng, 0.2, 0.6)
-        return [_seg("stand", lead), _seg("dance", d - lead, bpm=_u(rng, 85, 135),
-                                          steps=str(rng.choice(dance.STEP_PATTERNS)),
-                                          arms=str(rng.choice(dance.ARM_PATTERNS)), bounce=_u(rng, 0.015, 0.045),
-                                          step_size=_u(rng, 0.15, 0.3), turn=_sign(rng) * float(rng.choice([np.pi / 4, np.pi / 2])))]
+        params = {"bpm": _u(rng, 85, 135), "steps": str(rng.choice(dance.STEP_PATTERNS)),
+                  "arms": str(rng.choice(dance.ARM_PATTERNS)), "bounce": _u(rng, 0.015, 0.045),
+                  "step_size": _u(rng, 0.15, 0.3), "turn": _sign(rng) * float(rng.choice([np.pi / 4, np.pi / 2]))}
+        return [_seg("stand", lead), _seg("dance", d - lead, **params)]
     if category == "idle":
         return [_seg("idle", d, variant=str(rng.choice(actions.IDLE_VARIANTS)), seed=int(rng.integers(1 << 30)))]
     raise ValueError(f"unknown category '{category}' (known: {', '.join(CATEGORIES)})")

@@ -16,7 +16,18 @@ import numpy as np
 
 from morph_warp.motion.procedural.arms import apply_arm, arm_keys, shoulder_point
 from morph_warp.motion.procedural.curves import envelope
-from morph_warp.motion.procedural.rig import ELBOW, NECK, SHOULDER, SPINE1, SPINE2, SPINE3, forward_vector, left_vector, rig, to_world_xy
+from morph_warp.motion.procedural.rig import (
+    ELBOW,
+    NECK,
+    SHOULDER,
+    SPINE1,
+    SPINE2,
+    SPINE3,
+    forward_vector,
+    left_vector,
+    rig,
+    to_world_xy,
+)
 from morph_warp.motion.procedural.steps import Step, apply_steps
 from morph_warp.motion.procedural.timeline import LEFT, RIGHT, State, Timeline
 
@@ -38,7 +49,9 @@ def _smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
     return out
 
 
-def _plan_steps(pattern: str, beats: np.ndarray, period: float, state: State, step_size: float, turn: float) -> list[Step]:
+def _plan_steps(
+    pattern: str, beats: np.ndarray, period: float, state: State, step_size: float, turn: float
+) -> list[Step]:
     off = rig().foot_offset
     centre = state.root_xy.copy()
     yaw = state.yaw
@@ -53,20 +66,15 @@ def _plan_steps(pattern: str, beats: np.ndarray, period: float, state: State, st
         beat = k % 4
         bar = k // 4
         if pattern == "step_touch":
-            side = LEFT if bar % 2 == 0 else RIGHT
-            sign = 1.0 if side == LEFT else -1.0
-            if beat == 0:
-                centre = centre + sign * step_size * 0.5 * left_vector(yaw)
-                steps.append(Step(side, b - swing, b, place(side, centre, yaw) + sign * step_size * 0.5 * left_vector(yaw), yaw, height, 0.1))
-            elif beat == 1:
-                steps.append(Step(1 - side, b - swing, b, place(1 - side, centre, yaw) + sign * step_size * 0.5 * left_vector(yaw), yaw, height, 0.1))
-                centre = centre + sign * step_size * 0.5 * left_vector(yaw)
-            elif beat == 2:
-                centre = centre - sign * step_size * 0.5 * left_vector(yaw)
-                steps.append(Step(1 - side, b - swing, b, place(1 - side, centre, yaw) - sign * step_size * 0.5 * left_vector(yaw), yaw, height, 0.1))
-            else:
-                steps.append(Step(side, b - swing, b, place(side, centre, yaw) - sign * step_size * 0.5 * left_vector(yaw), yaw, height, 0.1))
-                centre = centre - sign * step_size * 0.5 * left_vector(yaw)
+            # beats 0-1: the leading foot steps out and the other closes; beats 2-3: both back
+            lead = LEFT if bar % 2 == 0 else RIGHT
+            half = (0.5 if lead == LEFT else -0.5) * step_size * left_vector(yaw) * (1.0 if beat < 2 else -1.0)
+            foot = lead if beat in (0, 3) else 1 - lead
+            if beat in (0, 2):
+                centre = centre + half
+            steps.append(Step(foot, b - swing, b, place(foot, centre, yaw) + half, yaw, height, 0.1))
+            if beat in (1, 3):
+                centre = centre + half
         elif pattern == "rock":
             lead = LEFT if bar % 2 == 0 else RIGHT
             fwd = forward_vector(yaw) * step_size

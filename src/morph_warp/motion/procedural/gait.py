@@ -15,7 +15,19 @@ from __future__ import annotations
 import numpy as np
 
 from morph_warp.motion.procedural.curves import envelope, ramp
-from morph_warp.motion.procedural.rig import ELBOW, HIP, TOE, NECK, SHOULDER, SPINE1, SPINE2, SPINE3, forward_vector, left_vector, rig, to_world_xy
+from morph_warp.motion.procedural.rig import (
+    ELBOW,
+    HIP,
+    NECK,
+    SHOULDER,
+    SPINE1,
+    SPINE2,
+    SPINE3,
+    TOE,
+    left_vector,
+    rig,
+    to_world_xy,
+)
 from morph_warp.motion.procedural.steps import Step, apply_steps
 from morph_warp.motion.procedural.timeline import LEFT, RIGHT, State, Timeline
 
@@ -168,7 +180,8 @@ def locomotion(
         # an arm swings backwards (+x) while its own leg swings forwards
         own = a_side * _side(s)  # +1 for the first foot's side
         ang[:, SHOULDER[s], 0] += own * swing_amp * cos_p * act + (-0.25 if run else 0.0) * pace_env
-        ang[:, ELBOW[s], 2] -= (1.25 if run else 0.15) * pace_env + (0.2 if run else 0.1) * np.maximum(-own * cos_p, 0) * act
+        forward_swing = np.maximum(-own * cos_p, 0.0) * act  # the elbow bends more as the arm swings forwards
+        ang[:, ELBOW[s], 2] -= (1.25 if run else 0.15) * pace_env + (0.2 if run else 0.1) * forward_swing
         if run:
             ang[:, SHOULDER[s], 1] += 0.08 * pace_env
     tl.notes.append({"kind": "locomotion", "frames": [int(f0), int(f1)], "style": style, "speed": float(speed),

@@ -104,8 +104,8 @@ def _action(kind: str, p: dict, rng: np.random.Generator) -> str:
             return f"reaches {where} with both hands" if both else f"reaches {where} with the {side} hand"
         raise ValueError(f"unknown gesture '{g}'")
     if kind == "dance":
-        steps = {"step_touch": "stepping side to side", "march": "marching in place", "rock": "rocking forward and back",
-                 "turn_step": "turning on the beat"}[p.get("steps", "march")]
+        steps = {"step_touch": "stepping side to side", "march": "marching in place",
+                 "rock": "rocking forward and back", "turn_step": "turning on the beat"}[p.get("steps", "march")]
         arms = {"pump": "pumping the arms", "clap": "clapping", "swing": "swinging the arms",
                 "sway": "swaying the raised arms"}[p.get("arms", "swing")]
         tempo = " to a fast beat" if p.get("bpm", 110) > 120 else (" to a slow beat" if p.get("bpm", 110) < 95 else "")

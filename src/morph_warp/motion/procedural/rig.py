@@ -189,7 +189,7 @@ class Rig:
         return float(np.sqrt(a @ a + b @ b + 2.0 * (a[0] * b[0] + np.hypot(k1, k2))))
 
     def _neutral_arm(self) -> tuple[np.ndarray, np.ndarray]:
-        ang = (NEUTRAL[None] * SIDE_SIGN)[:, :, :]
+        ang = clamp_angles(NEUTRAL[None] * SIDE_SIGN)
         wrists, dirs = [], []
         for side in (0, 1):
             c, s, e, w = COLLAR[side], SHOULDER[side], ELBOW[side], WRIST[side]
