@@ -1,6 +1,6 @@
 """Per-world environment bookkeeping kernels: actions to PD targets, frame advance, reward sum, resets.
 
-Joint layout per world (see ``morph_warp.sim.joint_coords``): ``joint_q`` has ``coords`` values
+Joint layout per world (see ``morph_warp.motion.joint_coords``): ``joint_q`` has ``coords`` values
 (free root 7, then H hinge angles in radians), ``joint_qd`` has ``dofs`` values (root 6, then H
 hinge rates). Reference joint coordinates ``ref_q`` (F*coords) and velocities ``ref_qd`` (F*dofs)
 hold one row per library frame; ``ref_qd``'s root linear part is the pelvis origin velocity.

@@ -9,7 +9,7 @@ from morph_warp.motion.augment import change_speed, mirror, rotate_heading, spli
 from morph_warp.motion.procedural import build_clip, clip_rng, sample_spec
 from morph_warp.motion.skeleton import SMPL_MIRROR, smpl_skeleton
 from morph_warp.sim.humanoid_asset import humanoid_spec
-from morph_warp.sim.joint_coords import local_rotations_to_joint_q
+from morph_warp.motion.joint_coords import local_rotations_to_joint_q
 
 
 def _clip(category: str, index: int, seconds: float = 5.0):

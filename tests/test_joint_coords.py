@@ -8,7 +8,7 @@ import pytest
 from morph_warp.motion import quat
 from morph_warp.motion.kinematics import forward_kinematics
 from morph_warp.motion.skeleton import smpl_skeleton
-from morph_warp.sim import joint_coords as jc
+from morph_warp.motion import joint_coords as jc
 
 
 def _quat_close(a, b):

@@ -33,7 +33,7 @@ from morph_warp.motion.procedural.rig import (
 from morph_warp.motion.skeleton import smpl_skeleton
 from morph_warp.motion.surface import lowest_height
 from morph_warp.sim.humanoid_asset import humanoid_spec
-from morph_warp.sim.joint_coords import local_rotations_to_joint_q
+from morph_warp.motion.joint_coords import local_rotations_to_joint_q
 
 # categories whose clips have flight phases (both feet off the floor), where Float is legitimately > 0
 FLIGHT = ("run", "jump", "hop", "stop_start")

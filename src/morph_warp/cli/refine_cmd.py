@@ -131,7 +131,8 @@ def run(args) -> int:
     from morph_warp.cli.common import expand_inputs
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline.refine import check_device, input_up_axis, read_inputs, refine_motions, write_outputs
+    from morph_warp.pipeline.refine import input_up_axis, read_inputs, refine_motions, write_outputs
+    from morph_warp.pipeline.train import check_device
 
     _check_arguments(args)
     checkpoint = _checkpoint(args)

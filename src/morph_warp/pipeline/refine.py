@@ -136,21 +136,6 @@ def summarize(clips, tau_m: float) -> dict:
 # ------------------------------------------------------------------------------------------ validation
 
 
-def check_device(device: str) -> None:
-    """Refuse a device that torch or Warp cannot use (InputError on ``--device``)."""
-    import torch
-
-    from morph_warp.kernels.runtime import warp_device
-
-    try:
-        torch.device(device)
-        warp_device(device)
-    except (RuntimeError, ValueError) as err:
-        raise InputError("--device", str(err).split("\n")[0]) from None
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise InputError("--device", "this torch build has no CUDA")
-
-
 def read_inputs(paths, format: str | None = None, fps: float | None = None) -> list:
     """Every clip of the motion files ``paths`` (``morph_warp.motion.formats.read_motions``).
 

@@ -145,10 +145,11 @@ def _check(cfg: TrainConfig) -> None:
         raise InputError(out, "--out exists and is not a directory")
     if not cfg.resume and (out / CHECKPOINT_NAME).exists():
         raise InputError(out / CHECKPOINT_NAME, "exists: pass --resume to continue that run, or choose another --out")
-    _check_device(cfg.device)
+    check_device(cfg.device)
 
 
-def _check_device(device: str) -> None:
+def check_device(device: str) -> None:
+    """Refuse a device that torch or Warp cannot use (InputError on ``--device``)."""
     import torch
 
     from morph_warp.kernels.runtime import warp_device
@@ -158,7 +159,7 @@ def _check_device(device: str) -> None:
         warp_device(device)
     except (RuntimeError, ValueError) as err:
         raise InputError("--device", str(err).split("\n")[0]) from None
-    if device.startswith("cuda") and not torch.cuda.is_available():
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device", "this torch build has no CUDA")
 
 

@@ -3,7 +3,7 @@
 - :mod:`morph_warp.sim.humanoid_asset` — the MJCF asset: generation from the skeleton and shape
   tables, joint limits and hinge orders, reading the file back (numpy, no Newton).
 - :mod:`morph_warp.sim.pd_gains` — per-joint PD gain tables (Morph's code, PHC).
-- :mod:`morph_warp.sim.joint_coords` — local joint rotations <-> Newton ``joint_q`` (numpy, no Newton).
+- :mod:`morph_warp.motion.joint_coords` — local joint rotations <-> Newton ``joint_q`` (numpy, no Newton).
 - :mod:`morph_warp.sim.humanoid` — adds the humanoid to a ``newton.ModelBuilder`` in SMPL body
   order with PD drives, and builds replicated worlds with a ground plane and SolverMuJoCo.
 

@@ -19,7 +19,7 @@ armature. Every hinge DoF gets a position drive (``JointTargetMode.POSITION``, `
 constructed; set different gains before building the solver, or call
 ``solver.notify_model_changed(newton.ModelFlags.JOINT_DOF_FORCE_PROPERTIES)`` after changing
 ``model.joint_target_ke/kd``. Targets go in ``control.joint_target_q`` in the ``joint_q`` layout of
-:mod:`morph_warp.sim.joint_coords` (free root 7 coordinates — not driven — then 69 hinge angles).
+:mod:`morph_warp.motion.joint_coords` (free root 7 coordinates — not driven — then 69 hinge angles).
 
 Shapes never collide with each other (they share the negative collision group
 :data:`HUMANOID_COLLISION_GROUP`), only with other things in the world such as the ground plane;
@@ -37,7 +37,7 @@ import numpy as np
 import warp as wp
 
 from morph_warp.motion.body_shapes import BOX, CAPSULE, SPHERE
-from morph_warp.sim import joint_coords
+from morph_warp.motion import joint_coords
 from morph_warp.sim.humanoid_asset import AXIS_NAMES, HumanoidSpec, parse_humanoid_mjcf
 from morph_warp.sim.pd_gains import pd_gains
 

@@ -13,7 +13,7 @@ from morph_warp.motion import quat
 from morph_warp.motion.kinematics import forward_kinematics, inverse_kinematics
 from morph_warp.motion.motion import Motion
 from morph_warp.motion.resample import resample
-from morph_warp.sim.joint_coords import local_rotations_to_joint_q
+from morph_warp.motion.joint_coords import local_rotations_to_joint_q
 
 
 @dataclass

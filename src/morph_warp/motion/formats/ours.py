@@ -89,6 +89,19 @@ def write(path, motions: list[Motion]) -> Path:
     return atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
+def load_npz_arrays(path) -> dict:
+    """All arrays of an ``.npz`` without unpickling anything; InputError for pickles and damaged files."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except ValueError as err:
+        if "allow_pickle" in str(err):
+            raise InputError(path, "file holds pickled objects; refusing to load them") from None
+        raise InputError(path, f"unreadable .npz file ({err})") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as err:
+        raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+
+
 def read(path, fps: float | None = None) -> list[Motion]:
     """Read every clip of a morph-warp ``.npz``.
 
@@ -100,15 +113,7 @@ def read(path, fps: float | None = None) -> list[Motion]:
         The clips, as written (``source`` gains path/format/fps_in; the stored source is kept under
         ``source["stored"]``).
     """
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            raise InputError(path, "file holds pickled objects; refusing to load them") from None
-        raise InputError(path, f"unreadable .npz file ({err})") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as err:
-        raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+    arrays = load_npz_arrays(path)
     if str(arrays.get("format", "")) != FORMAT_TAG:
         raise InputError(path, f"not a {FORMAT_TAG} file")
     version = _int(path, arrays, "version")

@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import json
 import math
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,6 +72,7 @@ import numpy as np
 from morph_warp.errors import InputError
 from morph_warp.motion import quat
 from morph_warp.motion.formats._common import atomic_write, check_array, check_fps, make_motion
+from morph_warp.motion.formats.ours import load_npz_arrays
 from morph_warp.motion.frames import YUP_TO_ZUP_QUAT, yup_to_zup, zup_to_yup
 from morph_warp.motion.motion import Motion
 from morph_warp.motion.skeleton import SMPL_JOINT_COUNT, smpl_skeleton
@@ -293,15 +293,7 @@ def write(path, clips: list[RefinedClip], meta: dict | None = None, up_axis: str
 
 
 def _load(path) -> dict:
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            raise InputError(path, "file holds pickled objects; refusing to load them") from None
-        raise InputError(path, f"unreadable .npz file ({err})") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as err:
-        raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+    return load_npz_arrays(path)
 
 
 def _get(path, arrays: dict, key: str, kind: str, what: str = "") -> np.ndarray:

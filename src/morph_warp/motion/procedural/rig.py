@@ -3,7 +3,7 @@
 Poses are written as **per-axis joint angles** ``(T, 24, 3)`` radians: for every joint the angles
 about its body's x, y and z axes (rest frame: x the character's left, y backwards, z up; the
 character faces -Y). A joint's local rotation composes them in that joint's hinge order
-(``morph_warp.sim.humanoid_asset.HINGE_ORDER``: x, y, z for most joints, z, x, y for the shoulders),
+(``morph_warp.motion.joint_limits.HINGE_ORDER``: x, y, z for most joints, z, x, y for the shoulders),
 ``R = R_i(a_i) R_j(a_j) R_k(a_k)`` — exactly the simulated humanoid's hinge chain — so clamping each
 angle to ``joint_ranges`` keeps every generated pose inside the humanoid's joint limits.
 
@@ -25,8 +25,8 @@ import numpy as np
 from morph_warp.motion import quat
 from morph_warp.motion.body_shapes import BOX, smpl_body_shapes
 from morph_warp.motion.skeleton import smpl_skeleton
-from morph_warp.sim.humanoid_asset import HINGE_ORDER, joint_ranges
-from morph_warp.sim.joint_coords import euler_to_quat, quat_to_euler
+from morph_warp.motion.joint_limits import HINGE_ORDER, joint_ranges
+from morph_warp.motion.joint_coords import euler_to_quat, quat_to_euler
 
 JOINTS = 24
 PELVIS, SPINE1, SPINE2, SPINE3, NECK, HEAD = 0, 3, 6, 9, 12, 15

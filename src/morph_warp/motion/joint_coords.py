@@ -3,7 +3,7 @@
 Layout of one world's ``joint_q`` (76 floats): the free root joint's 7 coordinates
 ``(px, py, pz, qx, qy, qz, qw)`` — the pelvis body's world position (metres, Z-up) and world
 orientation — then 3 hinge angles (radians) for each of bodies 1..23 in SMPL joint order, in that
-body's hinge order ``hinge_axes[j]`` (see :data:`morph_warp.sim.humanoid_asset.HINGE_ORDER`).
+body's hinge order ``hinge_axes[j]`` (see :data:`morph_warp.motion.joint_limits.HINGE_ORDER`).
 ``joint_qd`` (75 floats) is the free joint's 6 velocities — the linear velocity of the pelvis's centre
 of mass and its angular velocity, both in the world frame (Newton's convention); the pelvis's only
 shape is a sphere centred on its joint, so that centre of mass is the pelvis origin — followed by the
@@ -36,7 +36,7 @@ _GIMBAL_EPS = 1e-9
 def default_hinge_axes() -> np.ndarray:
     """(24, 3) int64 hinge axis order of every body of the bundled humanoid (row 0, the root, is -1)."""
     from morph_warp.motion.skeleton import smpl_skeleton
-    from morph_warp.sim.humanoid_asset import HINGE_ORDER
+    from morph_warp.motion.joint_limits import HINGE_ORDER
 
     names = smpl_skeleton().names
     axes = np.full((JOINT_COUNT, 3), -1, dtype=np.int64)

@@ -1,0 +1,178 @@
+"""Hard-negative clip weights and weighted clip draws (``kernels/sampling.py``) against numpy."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from morph_warp.kernels import sampling as K
+
+wp.config.enable_backward = False
+wp.config.log_level = wp.LOG_WARNING
+
+DEV = "cpu"
+# a leading, a middle and a trailing zero-weight clip; one clip of length 2 (only offset 0 is possible)
+WEIGHTS = np.array([0.0, 1.0, 2.0, 0.0, 4.0, 1.0, 0.0], np.float32)
+LENGTHS = np.array([5, 2, 9, 4, 6, 13, 3], np.int32)
+STARTS = np.concatenate([[0], np.cumsum(LENGTHS)[:-1]]).astype(np.int32)
+
+
+def _i32(a):
+    return wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=DEV)
+
+
+def _f32(a):
+    return wp.array(np.asarray(a, dtype=np.float32), dtype=wp.float32, device=DEV)
+
+
+@wp.kernel
+def _search_kernel(cdf: wp.array[float], u: wp.array[float], out: wp.array[wp.int32]):
+    i = wp.tid()
+    out[i] = K.search_cdf(cdf, u[i] * cdf[cdf.shape[0] - 1])
+
+
+@wp.kernel
+def _uniforms_kernel(seed: wp.array[wp.int32], u_clip: wp.array[float], u_frame: wp.array[float]):
+    """The two uniforms ``sample_clips_kernel`` draws for world w, in its order (same seed and sequence)."""
+    w = wp.tid()
+    state = wp.rand_init(seed[0], w)
+    u_clip[w] = wp.randf(state)
+    u_frame[w] = wp.randf(state)
+
+
+def _sample(need, seed, random_start, weights=WEIGHTS, sentinel=-5):
+    n = len(need)
+    out = [wp.full(n, sentinel, dtype=wp.int32, device=DEV) for _ in range(3)]
+    cdf = wp.zeros(len(weights), dtype=wp.float32, device=DEV)
+    K.sample_clips(_i32(need), _f32(weights), cdf, _i32(STARTS), _i32(LENGTHS), _i32([seed]), *out,
+                   random_start=random_start, device=DEV)
+    return cdf.numpy(), *(a.numpy() for a in out)
+
+
+# ------------------------------------------------------------------ weights
+
+
+def test_update_weights_matches_numpy_doubles_once_and_caps():
+    rng = np.random.default_rng(1)
+    c_count, n, max_weight = 8, 40, 16.0
+    weights = np.array([1, 2, 4, 1, 12, 16, 1, 3], np.float32)
+    world_clip = rng.integers(0, c_count, size=n).astype(np.int32)
+    terminated = np.zeros(n, np.int32)
+    world_clip[:5] = 2
+    terminated[:5] = 1  # clip 2 failed in five worlds: doubled once, 4 -> 8
+    world_clip[5:7] = 4
+    terminated[5:7] = 1  # 12 -> 24, capped at 16
+    world_clip[7] = 5
+    terminated[7] = 1  # already at the cap
+    world_clip[8:12] = 0
+    terminated[8:12] = 0  # clip 0 only survived
+    rest = rng.integers(0, 2, size=n - 12)
+    terminated[12:] = rest * np.isin(world_clip[12:], [1, 6])  # a few more failures, on clips 1 and 6 only
+    world_clip[12:] = np.where(np.isin(world_clip[12:], [0, 2, 3, 4, 5, 7]), 1, world_clip[12:])
+    w_arr, failed = _f32(weights), wp.zeros(c_count, dtype=wp.int32, device=DEV)
+    term_arr, clip_arr = _i32(terminated), _i32(world_clip)
+    expect = weights.copy()
+    for _ in range(3):
+        K.update_weights(term_arr, clip_arr, failed, w_arr, max_weight=max_weight, device=DEV)
+        expect = K.update_weights_numpy(terminated, world_clip, expect, max_weight=max_weight)
+        np.testing.assert_array_equal(w_arr.numpy(), expect)
+        np.testing.assert_array_equal(failed.numpy(), 0)  # cleared for the next step
+    # the reference itself: clip 2 doubled once per step, the cap holds, clips that never failed stay put
+    expect1 = K.update_weights_numpy(terminated, world_clip, weights, max_weight=max_weight)
+    assert expect1[2] == 8.0 and expect1[4] == 16.0 and expect1[5] == 16.0
+    assert expect1[0] == 1.0 and expect1[3] == 1.0 and expect1[7] == 3.0
+    assert expect[2] == 16.0  # 4 -> 8 -> 16 -> 16 (capped)
+
+
+def test_update_weights_rejects_bad_shapes():
+    with pytest.raises(ValueError):
+        K.update_weights(_i32([0, 1]), _i32([0]), _i32([0, 0]), _f32([1, 1]), device=DEV)
+    with pytest.raises(ValueError):
+        K.update_weights(_i32([0]), _i32([0]), _i32([0, 0]), _f32([1, 1, 1]), device=DEV)
+
+
+# ------------------------------------------------------------------ inverse CDF
+
+
+def test_search_cdf_matches_sample_clips_numpy_for_given_uniforms():
+    cdf = np.cumsum(WEIGHTS.astype(np.float64))  # [0, 1, 3, 3, 7, 8, 8]
+    total = cdf[-1]
+    # u * total exactly on every cdf value below the total, and the largest uniform randf returns
+    boundaries = np.concatenate([np.unique(cdf[cdf < total]) / total, [1.0 - 2.0**-24]])
+    rng = np.random.default_rng(2)
+    u = np.concatenate([boundaries, rng.random(200)]).astype(np.float32)
+    out = wp.zeros(len(u), dtype=wp.int32, device=DEV)
+    wp.launch(_search_kernel, dim=len(u), inputs=[_f32(cdf), _f32(u), out], device=DEV)
+    got = out.numpy()
+    c, _, _ = K.sample_clips_numpy(u.astype(np.float64), np.zeros(len(u)), WEIGHTS, STARTS, LENGTHS)
+    np.testing.assert_array_equal(got, c)
+    # semantics: the smallest i with cdf[i] > u * total, so zero-weight clips are never hit, even on boundaries
+    smallest = np.array([np.flatnonzero(cdf > x * total)[0] for x in u.astype(np.float64)])
+    np.testing.assert_array_equal(got, smallest)
+    assert np.all(WEIGHTS[got] > 0)
+    np.testing.assert_array_equal(got[: len(boundaries)], [1, 2, 4, 5, 5])
+
+
+def test_sample_clips_matches_numpy_with_replayed_uniforms():
+    n, seed = 300, 77
+    need = np.ones(n, np.int32)
+    cdf, clip, frame, last = _sample(need, seed, random_start=True)
+    np.testing.assert_allclose(cdf, np.cumsum(WEIGHTS))
+    u_clip, u_frame = (wp.zeros(n, dtype=wp.float32, device=DEV) for _ in range(2))
+    wp.launch(_uniforms_kernel, dim=n, inputs=[_i32([seed]), u_clip, u_frame], device=DEV)
+    e_clip, e_frame, e_last = K.sample_clips_numpy(u_clip.numpy().astype(np.float64), u_frame.numpy().astype(np.float64),
+                                                   WEIGHTS, STARTS, LENGTHS)
+    np.testing.assert_array_equal(clip, e_clip)
+    np.testing.assert_array_equal(frame, e_frame)
+    np.testing.assert_array_equal(last, e_last)
+    # the same seed draws the same clips; another seed draws others
+    again = _sample(need, seed, random_start=True)
+    np.testing.assert_array_equal(again[1], clip)
+    np.testing.assert_array_equal(again[2], frame)
+    other = _sample(need, seed + 1, random_start=True)
+    assert not np.array_equal(other[1], clip)
+
+
+# ------------------------------------------------------------------ sample_clips
+
+
+def test_sample_clips_only_touches_needy_worlds_and_is_consistent():
+    rng = np.random.default_rng(3)
+    n, sentinel = 200, -5
+    need = rng.integers(0, 2, size=n).astype(np.int32)
+    need[:4] = [0, 1, 0, 2]  # any non-zero value asks for a reset
+    _, clip, frame, last = _sample(need, 5, random_start=True, sentinel=sentinel)
+    off, on = need == 0, need != 0
+    assert np.all(clip[off] == sentinel) and np.all(frame[off] == sentinel) and np.all(last[off] == sentinel)
+    c = clip[on]
+    assert np.all((c >= 0) & (c < len(WEIGHTS))) and np.all(WEIGHTS[c] > 0)
+    assert np.all(frame[on] >= STARTS[c]) and np.all(frame[on] <= STARTS[c] + LENGTHS[c] - 2)
+    np.testing.assert_array_equal(last[on], STARTS[c] + LENGTHS[c] - 1)
+    assert np.all(frame[on] < last[on])  # at least one transition remains
+
+
+def test_sample_clips_without_random_start_begins_at_clip_start():
+    n = 300
+    _, clip, frame, last = _sample(np.ones(n, np.int32), 9, random_start=False)
+    np.testing.assert_array_equal(frame, STARTS[clip])
+    np.testing.assert_array_equal(last, STARTS[clip] + LENGTHS[clip] - 1)
+    assert np.all(WEIGHTS[clip] > 0)
+    assert len(np.unique(clip)) == np.count_nonzero(WEIGHTS)
+
+
+def test_sample_clips_frequencies_follow_weights():
+    n = 20000
+    _, clip, frame, _ = _sample(np.ones(n, np.int32), 12345, random_start=True)
+    freq = np.bincount(clip, minlength=len(WEIGHTS)) / n
+    p = WEIGHTS / WEIGHTS.sum()
+    assert np.all(freq[WEIGHTS == 0] == 0), "zero-weight clips must never be drawn"
+    # binomial standard deviation <= 0.0035 at n = 20000: 0.012 is > 3 sigma for every clip
+    np.testing.assert_allclose(freq, p, atol=0.012)
+    nz = WEIGHTS > 0
+    np.testing.assert_allclose(freq[nz] / p[nz], 1.0, atol=0.15)
+    # start offsets are uniform over [0, length - 2] within each clip
+    for c in np.flatnonzero(nz):
+        offs = frame[clip == c] - STARTS[c]
+        counts = np.bincount(offs, minlength=LENGTHS[c] - 1)
+        assert len(counts) == LENGTHS[c] - 1, f"clip {c}: offset beyond length - 2"
+        expect = len(offs) / (LENGTHS[c] - 1)
+        assert np.all(np.abs(counts - expect) < 5 * np.sqrt(expect) + 1), f"clip {c}: offsets {counts}"
