@@ -24,7 +24,6 @@ resamples (use ``morph_warp.motion.resample.resample`` for that).
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -133,16 +132,9 @@ def _detect_npy(path) -> str:
 
 
 def _detect_npz(path) -> str:
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            keys = set(npz.files)
-            tag = str(npz["format"]) if "format" in keys and npz["format"].dtype.kind == "U" else None
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            raise InputError(path, "npz holds pickled objects; refusing to load them") from None
-        raise InputError(path, f"unreadable .npz file ({err})") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as err:
-        raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+    with ours.open_npz(path) as npz:
+        keys = set(npz.files)
+        tag = str(npz["format"]) if "format" in keys and npz["format"].dtype.kind == "U" else None
     if tag == refined.FORMAT_TAG:
         return "refined"
     if tag == ours.FORMAT_TAG:

@@ -31,6 +31,7 @@ key                                     dtype, shape   meaning
 from __future__ import annotations
 
 import json
+import contextlib
 import zipfile
 from pathlib import Path
 
@@ -89,17 +90,27 @@ def write(path, motions: list[Motion]) -> Path:
     return atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
-def load_npz_arrays(path) -> dict:
-    """All arrays of an ``.npz`` without unpickling anything; InputError for pickles and damaged files."""
+@contextlib.contextmanager
+def open_npz(path):
+    """``np.load`` of an ``.npz`` that never unpickles; InputError for pickles and damaged files.
+
+    Keep the body to reading arrays: a ValueError raised inside it is reported as a damaged file.
+    """
     try:
         with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
+            yield npz
     except ValueError as err:
         if "allow_pickle" in str(err):
             raise InputError(path, "file holds pickled objects; refusing to load them") from None
         raise InputError(path, f"unreadable .npz file ({err})") from None
     except (OSError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+
+
+def load_npz_arrays(path) -> dict:
+    """All arrays of an ``.npz`` (see :func:`open_npz`)."""
+    with open_npz(path) as npz:
+        return {k: npz[k] for k in npz.files}
 
 
 def read(path, fps: float | None = None) -> list[Motion]:
