@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import zipfile
+
 import numpy as np
 
 from morph_warp.atomic import atomic_path
@@ -83,7 +85,7 @@ def load_numeric_npy(path) -> np.ndarray:
         if "allow_pickle" in str(err):
             raise InputError(path, "the array holds pickled objects where a numeric array was expected") from None
         raise InputError(path, f"unreadable or truncated .npy file ({err})") from None
-    except (OSError, EOFError) as err:
+    except (OSError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(path, f"unreadable .npy file ({err})") from None
 
 

@@ -206,9 +206,12 @@ def _parse_hierarchy(path, tokens: list[str]) -> tuple[list[_Joint], int]:
 
     def numbers(n: int) -> list[float]:
         try:
-            return [float(take()) for _ in range(n)]
+            values = [float(take()) for _ in range(n)]
         except ValueError:
             raise InputError(path, "BVH: a number was expected in the hierarchy") from None
+        if not all(np.isfinite(values)):
+            raise InputError(path, "BVH: the hierarchy holds a NaN or infinite number")
+        return values
 
     def joint(parent: int):
         name = take()

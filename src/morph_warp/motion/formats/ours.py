@@ -97,7 +97,10 @@ def open_npz(path):
     Keep the body to reading arrays: a ValueError raised inside it is reported as a damaged file.
     """
     try:
-        with np.load(path, allow_pickle=False) as npz:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise InputError(path, "not an .npz archive (a plain .npy array)")
+        with loaded as npz:
             yield npz
     except ValueError as err:
         if "allow_pickle" in str(err):
