@@ -18,7 +18,14 @@ action. Imitation selection: a clip whose refined motion stays within --tau (MPJ
 input keeps the refined motion, else the input (IFR = share kept as input). OUT (.npz) holds, per
 clip, the input, the refined joints, body transforms, local rotations, root translation, the MPJPE,
 the verdict and the metrics before and after (schema: morph_warp.motion.formats.refined); it is
-written last and atomically. Prints a before/after metrics table."""
+written last and atomically. Prints a before/after metrics table.
+
+Sharding (a large dataset over several processes): --shard I/N (or, without it, torchrun's RANK /
+WORLD_SIZE) refines only shard I: the global clip list (every clip of IN, in order) is cut into
+blocks of --batch clips and block b goes to shard b mod N. Shard I writes OUT.shard-I-of-N.npz (and
+--json/--rerun/--usd files renamed the same way, --bvh/--humanml3d into DIR/shard-I-of-N); a
+crashed shard is rerun alone. Then morph-warp refine-merge OUT.shard-*-of-N.npz OUT.npz writes the
+same file an unsharded run with the same --batch would (module morph_warp.pipeline.shards)."""
 
 COLUMNS = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"))
 PER_CLIP_ROWS = 20
@@ -52,6 +59,9 @@ def add_parser(sub) -> None:
                         "DIR/texts/NAME.txt with the condition, DIR/all.txt), ready for fine-tuning a generator")
     p.add_argument("--keep-convention", action="store_true",
                    help="write OUT and the USD stage Y-up when the inputs are Y-up files (HumanML3D, MDM, BVH); default Z-up")
+    p.add_argument("--shard", metavar="I/N", default=None,
+                   help="refine only shard I of N (blocks of --batch clips, block b to shard b mod N) into "
+                        "OUT.shard-I-of-N.npz; default under torchrun: RANK/WORLD_SIZE; merge with refine-merge")
     add_input_arguments(p)
     p.set_defaults(func=run)
 
@@ -131,16 +141,37 @@ def run(args) -> int:
     from morph_warp.cli.common import expand_inputs
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline import shards
     from morph_warp.pipeline.refine import input_up_axis, read_inputs, refine_motions, write_outputs
     from morph_warp.pipeline.train import check_device
 
     _check_arguments(args)
+    shard = shards.parse_shard(args.shard) if args.shard is not None else shards.shard_from_env()
+    if shard is not None:
+        args.device = shards.local_device(args.device)
     checkpoint = _checkpoint(args)
     init_warp()  # no Warp banner or module-load lines around the progress bar
     check_device(args.device)
     motions = read_inputs(expand_inputs(args.inputs), args.format, args.fps)
     up_axis = input_up_axis(motions) if args.keep_convention else "Z"
     policy = load_policy(checkpoint, device=args.device)
+    world_count, meta_extra = None, None
+    if shard is not None:
+        indices = shards.shard_indices(len(motions), *shard, args.batch)
+        meta_extra = {shards.SHARD_KEY: shards.shard_record(*shard, len(motions), indices, shards.inputs_digest(motions))}
+        world_count = min(args.batch, len(motions))  # the unsharded run's env size
+        motions = [motions[k] for k in indices]
+        for name in ("out", "json", "rerun", "usd", "bvh", "humanml3d"):
+            if getattr(args, name) is not None:
+                setattr(args, name, str(shards.shard_path(getattr(args, name), *shard, directory=name in ("bvh", "humanml3d"))))
+        if not motions:
+            from morph_warp import __version__
+            from morph_warp.pipeline.refine import run_settings
+
+            meta = {**run_settings(policy, args.device, args.batch, args.seed, args.tau), "ifr": None, "up_axis": up_axis,
+                    "morph_warp_version": __version__, **meta_extra}
+            print(f"shard {shard[0]}/{shard[1]} holds no clips; wrote {shards.write_empty_shard(args.out, meta, up_axis)}")
+            return 0
 
     bars = {}
 
@@ -154,12 +185,12 @@ def run(args) -> int:
 
     try:
         result = refine_motions(motions, policy, device=args.device, batch=args.batch, tau_m=args.tau, seed=args.seed,
-                                record=args.rerun is not None, progress=progress)
+                                record=args.rerun is not None, progress=progress, world_count=world_count)
     finally:
         for bar in bars.values():
             bar.close()
     written = write_outputs(result, args.out, up_axis=up_axis, json_path=args.json, rerun=args.rerun, usd=args.usd,
-                            bvh=args.bvh, humanml3d=args.humanml3d)
+                            bvh=args.bvh, humanml3d=args.humanml3d, meta_extra=meta_extra)
     print(format_report(result))
     extra = [str(written[k]) for k in ("json", "rerun", "usd") if k in written]
     extra += [f"{len(written[k])} files in {getattr(args, k)}" for k in ("bvh", "humanml3d") if k in written]

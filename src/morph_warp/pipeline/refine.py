@@ -240,7 +240,7 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
 
 
 def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: int = 0, record: bool = False,
-             progress=None) -> tuple[list[SimulatedClip], dict]:
+             progress=None, world_count: int | None = None) -> tuple[list[SimulatedClip], dict]:
     """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
 
     Args:
@@ -251,6 +251,9 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         seed: seed of the env's random stream.
         record: also keep the reward terms and env MPJPE of every frame (for a rerun recording).
         progress: optional ``fn(newly_done)`` told how many more clips finished simulating (every few steps).
+        world_count: worlds of the env (default min(batch, clip count)); a shard of a sharded run
+            passes the unsharded run's, so its batches are simulated exactly as there
+            (``pipeline.shards``). Batches of fewer clips repeat their first clip in the spare worlds.
 
     Returns:
         (one SimulatedClip per clip in reference order, timings ``env_build_s`` and ``simulate_s``).
@@ -264,7 +267,7 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
 
     wp.config.enable_backward = False
     clip_count = reference.clip_count
-    worlds = max(1, min(int(batch), clip_count))
+    worlds = max(1, min(int(batch), clip_count)) if world_count is None else max(1, int(world_count))
     t0 = time.perf_counter()
     env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
     if (env.observation_size, env.action_size) != (policy.observation_size, policy.action_size):
@@ -272,8 +275,9 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
                                       f"actions; this humanoid has {env.observation_size} and {env.action_size}")
     t1 = time.perf_counter()
     results: list[SimulatedClip] = []
-    for start in range(0, clip_count, worlds):
-        ids = np.arange(start, min(start + worlds, clip_count))
+    step = min(worlds, max(1, int(batch)))
+    for start in range(0, clip_count, step):
+        ids = np.arange(start, min(start + step, clip_count))
         clips = np.concatenate([ids, np.full(worlds - len(ids), ids[0])]).astype(np.int32)
         results += _simulate_batch(env, policy, clips, len(ids), record, progress)
     t2 = time.perf_counter()
@@ -359,7 +363,7 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
 
 
 def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
-                   record: bool = False, progress=None) -> RefineResult:
+                   record: bool = False, progress=None, world_count: int | None = None) -> RefineResult:
     """Refine clips with a policy (the module docstring describes the steps).
 
     Args:
@@ -373,6 +377,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         progress: optional ``fn(stage, count)``: ``count`` more clips are through stage "prepare"
             (preprocessed, input metrics), "simulate" (simulation finished) or "select" (refined
             motion resampled, MPJPE, selection, metrics).
+        world_count: worlds of the simulation env (see :func:`simulate`; default min(batch, clips)).
 
     Returns:
         A :class:`RefineResult`.
@@ -409,7 +414,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         raise InputError(None, str(err)) from None
     t1 = time.perf_counter()
     simulated, sim_times = simulate(reference, policy, device=device, batch=batch, seed=seed, record=record,
-                                    progress=lambda count: report("simulate", count))
+                                    progress=lambda count: report("simulate", count), world_count=world_count)
     t2 = time.perf_counter()
     clips = []
     for m, pre, sim, mb in zip(motions, prepared, simulated, before):
@@ -417,11 +422,15 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         report("select", 1)
     t3 = time.perf_counter()
     timings = {"prepare_s": t1 - t0, **sim_times, "metrics_s": t3 - t2, "total_s": t3 - t0}
-    settings = {"checkpoint": str(policy.path), "checkpoint_iteration": policy.iteration, "device": str(device),
-                "batch": int(batch), "seed": int(seed), "tau_m": float(tau_m), "control_hz": control_hz,
-                "max_tilt_deg": policy.max_tilt_deg}
     return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
-                        timings=timings, settings=settings)
+                        timings=timings, settings=run_settings(policy, device, batch, seed, tau_m))
+
+
+def run_settings(policy, device, batch: int, seed: int, tau_m: float) -> dict:
+    """The run settings a refine output records in its metadata (``RefineResult.settings``)."""
+    return {"checkpoint": str(policy.path), "checkpoint_iteration": policy.iteration, "device": str(device),
+            "batch": int(batch), "seed": int(seed), "tau_m": float(tau_m), "control_hz": float(policy.env_config.control_hz),
+            "max_tilt_deg": policy.max_tilt_deg}
 
 
 # ---------------------------------------------------------------------------------------------- outputs
@@ -527,7 +536,7 @@ def report_dict(result: RefineResult) -> dict:
 
 
 def write_outputs(result: RefineResult, out, up_axis: str = "Z", json_path=None, rerun=None, usd=None, bvh=None,
-                  humanml3d=None) -> dict:
+                  humanml3d=None, meta_extra: dict | None = None) -> dict:
     """Write the refine outputs; ``out`` (the refined ``.npz``) last, so it exists only if all succeeded.
 
     Args:
@@ -540,6 +549,7 @@ def write_outputs(result: RefineResult, out, up_axis: str = "Z", json_path=None,
         usd: optional ``.usda``/``.usdc``/``.usd`` UsdSkel animation of the selected motions.
         bvh: optional directory: one BVH per selected motion.
         humanml3d: optional directory: HumanML3D layout of the selected motions (:func:`write_humanml3d`).
+        meta_extra: more entries for ``out``'s metadata (a shard's ``"shard"`` record, ``pipeline.shards``).
 
     Returns:
         {"out": path, "json"/"rerun"/"usd": path, "bvh"/"humanml3d": [paths]} of what was written.
@@ -570,6 +580,7 @@ def write_outputs(result: RefineResult, out, up_axis: str = "Z", json_path=None,
         report = refined_format.json_safe(report_dict(result))
         write_text_atomic(json_path, json.dumps(report, indent=2, allow_nan=False) + "\n")
         written["json"] = Path(json_path)
-    meta = {**result.settings, "ifr": result.summary()["ifr"], "up_axis": up_axis, "morph_warp_version": __version__}
+    meta = {**result.settings, "ifr": result.summary()["ifr"], "up_axis": up_axis, "morph_warp_version": __version__,
+            **(meta_extra or {})}
     written["out"] = refined_format.write(out, result.clips, meta=meta, up_axis=up_axis)
     return written

@@ -13,10 +13,17 @@ and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
 runner's statistics plus ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
 hard-negative weights and ``elapsed_s``; continued on resume), and at the end ``curves.png`` and
 ``metrics.json``. With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
+
+Under ``torchrun`` (WORLD_SIZE > 1) every process runs its own worlds and the ranks train one policy
+together (:mod:`morph_warp.pipeline.distributed`); rank 0 alone writes the outputs and prints, the
+history holds statistics reduced over the ranks (``env_steps`` counts every rank's steps), and
+``metrics.json`` adds ``ranks``, ``worlds_all_ranks`` and ``rank_state_digests`` (one SHA-256 per rank
+of its final parameters, normaliser and hard-negative weights: all equal when the ranks agree).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -251,6 +258,10 @@ class _StopRequest:
         return False
 
 
+def _quiet(*_args, **_kwargs) -> None:
+    """The log of ranks other than 0."""
+
+
 def _mean_last(history: list[dict], key: str, n: int = 10) -> float | None:
     vals = [r[key] for r in history[-n:] if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
     return sum(vals) / len(vals) if vals else None
@@ -265,11 +276,23 @@ def train(cfg: TrainConfig, log=print) -> dict:
 
     Returns:
         dict with ``iteration``, ``env_steps``, ``interrupted`` (stopped by a signal), ``checkpoint``
-        (path), ``metrics`` (what ``metrics.json`` holds).
+        (path), ``metrics`` (what ``metrics.json`` holds; None on ranks other than 0 under torchrun).
 
     Raises:
         InputError: unusable settings or input files; nothing has been written then.
     """
+    from morph_warp.pipeline.distributed import Distributed
+
+    _check(cfg)
+    ctx = Distributed.from_env(cfg.device)
+    try:
+        return _train(cfg, log, ctx)
+    finally:
+        ctx.close()
+
+
+def _train(cfg: TrainConfig, log, ctx) -> dict:
+    """:func:`train` after the checks, as rank ``ctx.rank`` of ``ctx.world_size``."""
     import numpy as np
     import torch
     import warp as wp
@@ -285,7 +308,11 @@ def train(cfg: TrainConfig, log=print) -> dict:
     from morph_warp.sim.features import pose_feature_slice, reference_feature_deltas
     from morph_warp.sim.reference import build_reference
 
-    _check(cfg)
+    main = ctx.is_main
+    if ctx.active:
+        cfg = dataclasses.replace(cfg, device=ctx.device)  # this rank's own GPU
+        if not main:
+            log = _quiet
     out = Path(cfg.out)
     checkpoint, checkpoint_path = _resume_checkpoint(out) if cfg.resume else (None, None)
     motions = load_motions(cfg.motions, cfg.format, cfg.fps, cfg.max_tilt_deg)
@@ -297,10 +324,12 @@ def train(cfg: TrainConfig, log=print) -> dict:
 
     # ---- from here on, files are written
     wp.config.enable_backward = False
-    out.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(out)
     start_iteration = int(checkpoint["iteration"]) if checkpoint else 0
-    history = _restart_history(out / "history.jsonl", start_iteration if checkpoint else None)
+    history = []
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(out)
+        history = _restart_history(out / "history.jsonl", start_iteration if checkpoint else None)
 
     deltas = reference_feature_deltas(reference)
     if checkpoint:
@@ -313,10 +342,11 @@ def train(cfg: TrainConfig, log=print) -> dict:
             last = vae_history[-1]
             log(f"Motion VAE: {len(vae_history)} epochs on {deltas.shape[0]} deltas, loss {last['loss']:.4g} "
                 f"(recon {last['recon_loss']:.4g}, kl {last['kl']:.4g})")
+    ctx.broadcast_module(vae)  # every rank's prior reward is rank 0's VAE
 
     # distinct sampling and noise streams for every (seed, resumed-at iteration)
     run_seed = cfg.seed + start_iteration
-    env_cfg = dataclasses.replace(cfg.env, seed=run_seed % 200_000, auto_reset=True)  # the runner needs resets
+    env_cfg = dataclasses.replace(cfg.env, seed=(run_seed + ctx.rank) % 200_000, auto_reset=True)  # the runner needs resets
     env = ImitationEnv(reference, env_cfg, device=cfg.device)
     if checkpoint:
         saved = checkpoint["env"]
@@ -328,7 +358,10 @@ def train(cfg: TrainConfig, log=print) -> dict:
     if cfg.w_prior > 0:
         extra.append(("prior", cfg.w_prior, PriorReward(vae, pose_feature_slice(env.body_count))))
     torch.manual_seed(run_seed)
-    runner = OnPolicyRunner(env, cfg.ppo, extra_rewards=extra)
+    hooks = {}
+    if ctx.active:
+        hooks = {"grad_hook": ctx.average_gradients, "kl_hook": ctx.mean, "normalizer_update": ctx.update_normalizer}
+    runner = OnPolicyRunner(env, cfg.ppo, extra_rewards=extra, **hooks)
     if checkpoint:
         runner.load_state_dict(checkpoint["runner"])
         saved_lr = checkpoint["config"].get("ppo", {}).get("learning_rate")
@@ -337,6 +370,11 @@ def train(cfg: TrainConfig, log=print) -> dict:
             runner.ppo.learning_rate = float(cfg.ppo.learning_rate)
             for group in runner.ppo.optimizer.param_groups:
                 group["lr"] = float(cfg.ppo.learning_rate)
+    if ctx.active:
+        ctx.broadcast_module(runner.actor_critic)
+        if runner.normalizer is not None:
+            ctx.broadcast_module(runner.normalizer)
+        torch.manual_seed(run_seed + ctx.rank)  # each rank its own action noise and minibatch shuffles
 
     def payload() -> dict:
         return {
@@ -354,30 +392,49 @@ def train(cfg: TrainConfig, log=print) -> dict:
     started = time.perf_counter()
     deadline = None if cfg.minutes is None else started + 60.0 * cfg.minutes
     interrupted = False
-    with open(out / "history.jsonl", "a") as hist_file, _StopRequest() as stop:
+    with (open(out / "history.jsonl", "a") if main else contextlib.nullcontext()) as hist_file, _StopRequest() as stop:
         while cfg.iterations is None or runner.iteration < cfg.iterations:
+            if ctx.active:
+                weights_before, steps_before = env.weights.clone(), runner.env_steps
             stats = runner.run_iteration()
+            if ctx.active:
+                ctx.sync_hard_negative_weights(env.weights, weights_before)
+                runner.env_steps = steps_before + ctx.sum_int(runner.env_steps - steps_before)
+                stats = ctx.reduce_stats(stats)
+                stats["env_steps"] = runner.env_steps
             env.rescale_weights()
             w = env.weights
             stats["weight_min"], stats["weight_max"] = float(w.min()), float(w.max())
             stats["weight_spread"] = stats["weight_max"] / stats["weight_min"]
             stats["elapsed_s"] = time.perf_counter() - started
             row = _json_safe(stats)
-            history.append(row)
-            hist_file.write(json.dumps(row) + "\n")
-            hist_file.flush()
+            if main:
+                history.append(row)
+                hist_file.write(json.dumps(row) + "\n")
+                hist_file.flush()
             log(format_progress(row, runner.reward_names, cfg.iterations))
             if runner.iteration % cfg.checkpoint_every == 0:
-                save_checkpoint(out, payload())
+                if main:
+                    save_checkpoint(out, payload())
                 saved_at = runner.iteration
-            if stop.requested:
+            # every rank stops after the same iteration
+            stop_now, time_up = ctx.any_flags([stop.requested, deadline is not None and time.perf_counter() >= deadline])
+            if stop_now:
                 interrupted = True
                 break
-            if deadline is not None and time.perf_counter() >= deadline:
+            if time_up:
                 break
-        if saved_at != runner.iteration:
+        if saved_at != runner.iteration and main:
             save_checkpoint(out, payload())
     wall = time.perf_counter() - started
+    if ctx.active:
+        state = [*runner.actor_critic.state_dict().values(),
+                 *([] if runner.normalizer is None else runner.normalizer.state_dict().values()), env.weights]
+        digests = ctx.gather_digests(state)
+        if not main:
+            ctx.barrier()  # rank 0 writes the outputs and records the rollouts meanwhile
+            return {"iteration": runner.iteration, "env_steps": runner.env_steps, "interrupted": interrupted,
+                    "checkpoint": str(out / "checkpoint.pt"), "metrics": None}
 
     weights = env.weights.detach().cpu().numpy()
     metrics = {
@@ -390,6 +447,11 @@ def train(cfg: TrainConfig, log=print) -> dict:
         "hard_negative_weights": {"min": float(weights.min()), "max": float(weights.max()), "mean": float(np.mean(weights))},
         "checkpoint": str(ckpt_path),
     }
+    if ctx.active:
+        metrics.update({"ranks": ctx.world_size, "worlds_all_ranks": env.world_count * ctx.world_size,
+                        "rank_state_digests": digests})
+        if len(set(digests)) != 1:
+            log(f"warning: the ranks' final states differ ({len(set(digests))} distinct digests)")
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     if history:
         plot_curves(history, out / "curves.png")
@@ -401,5 +463,6 @@ def train(cfg: TrainConfig, log=print) -> dict:
         trace = trace_rollout(env, runner.act_inference, cfg.rerun_steps, worlds, extra_rewards=runner.extra_rewards)
         write_rrd(trace, cfg.rerun)
         log(f"wrote {cfg.rerun} ({len(worlds)} worlds x {cfg.rerun_steps} steps)")
+    ctx.barrier()
     return {"iteration": runner.iteration, "env_steps": runner.env_steps, "interrupted": interrupted,
             "checkpoint": str(ckpt_path), "metrics": metrics}

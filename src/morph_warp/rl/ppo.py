@@ -20,10 +20,17 @@ class PPO:
 
     The normaliser is updated by whoever collects the rollout (``OnPolicyRunner``); the stored
     observations are already normalised, so the update sees exactly what the actions were taken at.
+
+    Hooks for data-parallel training (None: a single process): ``grad_hook(params)`` runs after each
+    minibatch's ``backward`` and before gradient clipping (e.g. averages the gradients over processes);
+    ``kl_hook(kl)`` maps a minibatch's approx-KL (0-d tensor) to the KL the adaptive learning rate
+    uses (e.g. its mean over processes).
     """
 
-    def __init__(self, actor_critic: ActorCritic, normalizer: RunningNormalizer | None, cfg: PPOConfig):
+    def __init__(self, actor_critic: ActorCritic, normalizer: RunningNormalizer | None, cfg: PPOConfig,
+                 grad_hook=None, kl_hook=None):
         self.actor_critic, self.normalizer, self.cfg = actor_critic, normalizer, cfg
+        self.grad_hook, self.kl_hook = grad_hook, kl_hook
         self.learning_rate = float(cfg.learning_rate)
         self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=self.learning_rate)
 
@@ -81,13 +88,15 @@ class PPO:
         for batch in storage.minibatches(cfg.minibatches, cfg.epochs):
             out = self.losses(batch)
             if cfg.desired_kl is not None:
-                kl = out["approx_kl"].item()
+                kl = (out["approx_kl"] if self.kl_hook is None else self.kl_hook(out["approx_kl"])).item()
                 if kl > 2.0 * cfg.desired_kl:
                     self._set_learning_rate(max(_MIN_LR, self.learning_rate / 1.5))
                 elif 0.0 < kl < 0.5 * cfg.desired_kl:
                     self._set_learning_rate(min(_MAX_LR, self.learning_rate * 1.5))
             self.optimizer.zero_grad(set_to_none=True)
             out["loss"].backward()
+            if self.grad_hook is not None:
+                self.grad_hook(params)
             nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
             self.optimizer.step()
             sums += torch.stack([out[k].detach() for k in keys])

@@ -32,13 +32,19 @@ class OnPolicyRunner:
             ``obs_after`` of a done world is its new episode's first observation, so the runner zeroes
             the value of done worlds.
 
+    Hooks for data-parallel training (None: a single process): ``grad_hook`` and ``kl_hook`` go to
+    ``PPO``; ``normalizer_update(normalizer, obs)`` replaces ``normalizer.update(obs)`` each step
+    (e.g. merges every process's observations of the step).
+
     The reward of step t stored for learning is env.reward + sum(weight * extra) (the "total"), plus
     ``gamma * value(obs_t) * truncated`` (time-out bootstrapping: a clip that ran out is not a failure).
     """
 
     def __init__(self, env: VecEnv, cfg: PPOConfig, device=None,
-                 extra_rewards: Sequence[tuple[str, float, ExtraReward]] | None = None):
+                 extra_rewards: Sequence[tuple[str, float, ExtraReward]] | None = None,
+                 grad_hook=None, kl_hook=None, normalizer_update=None):
         self.env, self.cfg = env, cfg
+        self.normalizer_update = normalizer_update
         self.device = torch.device(device) if device is not None else env.obs.device
         self.extra_rewards = [(str(n), float(w), fn) for n, w, fn in (extra_rewards or [])]
         names = list(env.term_names) + [n for n, _, _ in self.extra_rewards]
@@ -48,7 +54,7 @@ class OnPolicyRunner:
         obs_dim, act_dim, n = int(env.observation_size), int(env.action_size), int(env.world_count)
         self.actor_critic = ActorCritic(obs_dim, act_dim, cfg).to(self.device)
         self.normalizer = RunningNormalizer(obs_dim).to(self.device) if cfg.normalize_obs else None
-        self.ppo = PPO(self.actor_critic, self.normalizer, cfg)
+        self.ppo = PPO(self.actor_critic, self.normalizer, cfg, grad_hook=grad_hook, kl_hook=kl_hook)
         self.storage = RolloutStorage(cfg.steps_per_env, n, obs_dim, act_dim, self.device)
         self.iteration = 0
         self.env_steps = 0
@@ -76,7 +82,10 @@ class OnPolicyRunner:
         for _ in range(cfg.steps_per_env):
             obs_before = env.obs.to(dev).clone()
             if self.normalizer is not None:
-                self.normalizer.update(obs_before)
+                if self.normalizer_update is None:
+                    self.normalizer.update(obs_before)
+                else:
+                    self.normalizer_update(self.normalizer, obs_before)
             obs_n = self.normalize(obs_before)
             dist = self.actor_critic.distribution(obs_n)
             actions = dist.sample()
