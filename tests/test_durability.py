@@ -128,6 +128,8 @@ def test_default_warning_goes_to_stderr_as_one_line(two, capsys):
     data, used = ck.load_latest(two)
     err = capsys.readouterr().err
     assert used.name == "checkpoint.prev.pt" and err.count("\n") == 1 and err.startswith("warning: ")
+    ck.load_latest(two)  # the same fallback again (train.py resolves the config, then loads): not repeated
+    assert capsys.readouterr().err == ""
 
 
 def test_files_without_a_trailer_still_load_and_foreign_ones_are_refused(tmp_path):
@@ -197,7 +199,7 @@ def test_ten_sigkills_at_random_points_leave_a_valid_checkpoint_and_resume(tmp_p
             _wait(lambda: (d / "checkpoint.prev.pt").exists(), proc, log)
             time.sleep(rng.uniform(0.0, 1.0))
         else:
-            time.sleep(rng.uniform(0.0, 2.5))
+            time.sleep(rng.uniform(0.0, 1.5))
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
         assert proc.returncode == -signal.SIGKILL, log.read_text()

@@ -256,8 +256,13 @@ def load_checkpoint(path) -> dict:
     return data
 
 
+_REPORTED: set[str] = set()  # fallback lines already printed by this process (a caller may load twice)
+
+
 def _warn_stderr(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
+    if message not in _REPORTED:
+        _REPORTED.add(message)
+        print(message, file=sys.stderr, flush=True)
 
 
 def load_latest(directory, warn=None) -> tuple[dict, Path]:
@@ -267,7 +272,7 @@ def load_latest(directory, warn=None) -> tuple[dict, Path]:
     Args:
         directory: a training output folder.
         warn: called with one line when the previous checkpoint is used instead (names the bad file,
-            why, and the file used); default: the line goes to stderr.
+            why, and the file used); default: the line goes to stderr, once per process for the same line.
 
     Returns:
         (checkpoint dict, the path it came from).

@@ -118,7 +118,10 @@ def _resume_checkpoint(out: Path) -> tuple[dict, Path]:
 def _check(cfg: TrainConfig) -> None:
     """Refuse unusable settings before anything is read or written."""
     from morph_warp.pipeline.checkpoint import CHECKPOINT_NAME
+    from morph_warp.pipeline.validate import validate_config
     from morph_warp.sim.pd_gains import PD_GAIN_TABLES
+
+    validate_config(cfg)
 
     if not cfg.motions:
         raise InputError("--motions", "no motion files given")
