@@ -183,3 +183,17 @@ def test_bad_shard_argument_exits_2_with_one_line(runs, capsys, tmp_path):
     err = capsys.readouterr().err.strip()
     assert err.startswith("morph-warp refine: error: --shard:") and "\n" not in err, err
     assert not list(tmp_path.iterdir())
+
+
+def test_sharded_refine_of_the_shared_clips_merges_to_the_unsharded_result(runs, shared_data, tmp_path):
+    inputs = [str(shared_data / "mdm_dance"), str(shared_data / "mdm_text")]
+    common = ["--checkpoint", runs["common"][1], "--batch", "4"]
+    code, text = _run("refine", *inputs, str(tmp_path / "full.npz"), *common)
+    assert code == 0, text
+    for i in range(3):
+        code, text = _run("refine", *inputs, str(tmp_path / "out.npz"), *common, "--shard", f"{i}/3")
+        assert code == 0, text
+    shards = [str(tmp_path / f"out.shard-{i}-of-3.npz") for i in range(3)]
+    code, text = _run("refine-merge", *shards, str(tmp_path / "merged.npz"))
+    assert code == 0 and "merged 14 clips from 3 shards" in text, text
+    _assert_same_file(tmp_path / "merged.npz", tmp_path / "full.npz")
