@@ -87,6 +87,15 @@ def origin_velocity(qd: wp.spatial_vector, X: wp.transform, com: wp.vec3) -> wp.
     return wp.spatial_top(qd) - wp.cross(w, r)
 
 
+@wp.func
+def body_state(body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector], body_com: wp.array[wp.vec3], i: int):
+    """Position, orientation, origin linear velocity and angular velocity of body i (world frame)."""
+    X = body_q[i]
+    qd = body_qd[i]
+    return (wp.transform_get_translation(X), wp.transform_get_rotation(X), origin_velocity(qd, X, body_com[i]),
+            wp.spatial_bottom(qd))
+
+
 @wp.kernel
 def imitation_observation_kernel(
     body_q: wp.array[wp.transform],
@@ -111,12 +120,7 @@ def imitation_observation_kernel(
     f_next = wp.min(f + 1, clip_last[w])
     obs[w, 0] = root_p[2]
     for b in range(B):
-        X = body_q[w * B + b]
-        p = wp.transform_get_translation(X)
-        q = wp.transform_get_rotation(X)
-        qd = body_qd[w * B + b]
-        v = origin_velocity(qd, X, body_com[w * B + b])
-        om = wp.spatial_bottom(qd)
+        p, q, v, om = body_state(body_q, body_qd, body_com, w * B + b)
         rp = ref_pos[f_next * B + b]
         rq = ref_rot[f_next * B + b]
         rv = ref_vel[f_next * B + b]
@@ -175,12 +179,7 @@ def imitation_reward_kernel(
     err = float(0.0)
     finite = int(1)
     for b in range(B):
-        X = body_q[w * B + b]
-        p = wp.transform_get_translation(X)
-        q = wp.transform_get_rotation(X)
-        qd = body_qd[w * B + b]
-        v = origin_velocity(qd, X, body_com[w * B + b])
-        om = wp.spatial_bottom(qd)
+        p, q, v, om = body_state(body_q, body_qd, body_com, w * B + b)
         dp = ref_pos[f * B + b] - p
         dq = ref_rot[f * B + b] * wp.quat_inverse(q)
         ang = 2.0 * wp.acos(wp.min(wp.abs(dq[3]) / wp.max(wp.length(dq), 1.0e-9), 1.0))

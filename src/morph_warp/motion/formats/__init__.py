@@ -29,11 +29,10 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from numpy.lib import format as npformat
 
 from morph_warp.errors import InputError
 from morph_warp.motion.formats import amass, bvh, features263, humanml3d, mdm, ours, refined
-from morph_warp.motion.formats.safe_pickle import load_untrusted_npy
+from morph_warp.motion.formats.safe_pickle import load_untrusted_npy, read_npy_header
 from morph_warp.motion.motion import Motion
 
 
@@ -108,13 +107,7 @@ def detect_format(path) -> str:
 def _detect_npy(path) -> str:
     try:
         with open(path, "rb") as fh:
-            version = npformat.read_magic(fh)
-            if version == (1, 0):
-                shape, _, dtype = npformat.read_array_header_1_0(fh)
-            elif version == (2, 0):
-                shape, _, dtype = npformat.read_array_header_2_0(fh)
-            else:
-                raise InputError(path, f"unsupported .npy format version {version[0]}.{version[1]}")
+            shape, _, dtype = read_npy_header(fh, path)
     except (OSError, ValueError) as err:
         raise InputError(path, f"not a readable .npy file ({err})") from None
     if dtype.hasobject:

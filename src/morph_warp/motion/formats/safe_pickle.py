@@ -66,6 +66,19 @@ def restricted_loads(data: bytes):
     return RestrictedUnpickler(io.BytesIO(data)).load()
 
 
+def read_npy_header(fh, path) -> tuple:
+    """(shape, fortran_order, dtype) from the header of an open ``.npy`` file (versions 1.0 and 2.0).
+
+    Raises InputError for another version; numpy's ValueError for a malformed header.
+    """
+    version = npformat.read_magic(fh)
+    if version == (1, 0):
+        return npformat.read_array_header_1_0(fh)
+    if version == (2, 0):
+        return npformat.read_array_header_2_0(fh)
+    raise InputError(path, f"unsupported .npy format version {version[0]}.{version[1]}")
+
+
 def load_untrusted_npy(path):
     """Read a ``.npy`` file that may hold a pickled object, safely.
 
@@ -81,13 +94,7 @@ def load_untrusted_npy(path):
     """
     try:
         with open(path, "rb") as fh:
-            version = npformat.read_magic(fh)
-            if version == (1, 0):
-                shape, fortran, dtype = npformat.read_array_header_1_0(fh)
-            elif version == (2, 0):
-                shape, fortran, dtype = npformat.read_array_header_2_0(fh)
-            else:
-                raise InputError(path, f"unsupported .npy format version {version[0]}.{version[1]}")
+            shape, fortran, dtype = read_npy_header(fh, path)
             if not dtype.hasobject:
                 count = int(np.prod(shape)) if shape else 1
                 data = np.fromfile(fh, dtype=dtype, count=count)
