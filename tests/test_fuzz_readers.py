@@ -395,3 +395,62 @@ def test_zz_report_case_counts():
     if total == 0:
         pytest.skip("no fuzz test ran in this session")
     assert not MARKER.exists()
+
+
+def _npz_bytes_with(poses_npy: bytes) -> bytes:
+    """A valid zip archive holding an AMASS-like npz whose poses.npy member is ``poses_npy``."""
+    import io
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("poses.npy", poses_npy)
+        for name, arr in (("trans", np.zeros((4, 3))), ("mocap_framerate", np.array(30.0))):
+            member = io.BytesIO()
+            np.save(member, arr)
+            zf.writestr(f"{name}.npy", member.getvalue())
+    return buf.getvalue()
+
+
+# regressions of what the fuzzing found: numpy tokenizes a header it cannot parse (an unclosed bracket
+# raised tokenize.TokenError), and zipfile raises RuntimeError for a member flagged as encrypted
+@pytest.mark.parametrize("fmt", [None, "amass", "ours"])
+def test_npz_member_with_an_unclosed_header_bracket_is_refused(tmp_path, fmt):
+    import io
+
+    member = io.BytesIO()
+    np.save(member, np.zeros((4, 72)))
+    npy = member.getvalue()
+    close = npy.index(b"}")  # the header dict's closing brace becomes an opening bracket
+    path = tmp_path / "m.npz"
+    path.write_bytes(_npz_bytes_with(npy[:close] + b"(" + npy[close + 1:]))
+    with pytest.raises(InputError):
+        read_motions(path, format=fmt)
+
+
+@pytest.mark.parametrize("fmt", [None, "amass", "ours"])
+def test_npz_member_flagged_encrypted_is_refused(tmp_path, fmt):
+    import io
+
+    member = io.BytesIO()
+    np.save(member, np.zeros((4, 72)))
+    data = bytearray(_npz_bytes_with(member.getvalue()))
+    central = data.index(b"PK\x01\x02")  # the first central-directory entry: poses.npy
+    data[central + 8] |= 0x01  # general-purpose flag bit 0: encrypted
+    path = tmp_path / "m.npz"
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputError):
+        read_motions(path, format=fmt)
+
+
+@pytest.mark.parametrize("fmt", [None, "humanml3d", "mdm", "features263"])
+def test_npy_with_an_unclosed_header_bracket_is_refused(tmp_path, fmt):
+    import io
+
+    member = io.BytesIO()
+    np.save(member, np.zeros((4, 22, 3), np.float32))
+    npy = member.getvalue()
+    close = npy.index(b"}")
+    path = tmp_path / "h.npy"
+    path.write_bytes(npy[:close] + b"(" + npy[close + 1:])
+    with pytest.raises(InputError):
+        read_motions(path, format=fmt)

@@ -32,6 +32,7 @@ import numpy as np
 
 from morph_warp.errors import InputError
 from morph_warp.motion.formats import amass, bvh, features263, humanml3d, mdm, ours, refined
+from morph_warp.motion.formats._common import DAMAGED_FILE_ERRORS
 from morph_warp.motion.formats.safe_pickle import load_untrusted_npy, read_npy_header
 from morph_warp.motion.motion import Motion
 
@@ -108,7 +109,7 @@ def _detect_npy(path) -> str:
     try:
         with open(path, "rb") as fh:
             shape, _, dtype = read_npy_header(fh, path)
-    except (OSError, ValueError) as err:
+    except (ValueError, *DAMAGED_FILE_ERRORS) as err:
         raise InputError(path, f"not a readable .npy file ({err})") from None
     if dtype.hasobject:
         data = load_untrusted_npy(path)

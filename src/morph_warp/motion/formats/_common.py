@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import tokenize
 import zipfile
 
 import numpy as np
@@ -77,6 +78,12 @@ def make_motion(path, **fields) -> Motion:
         raise InputError(path, str(err)) from None
 
 
+# what numpy raises for a damaged .npy/.npz besides ValueError: a corrupted header is parsed by
+# Python's tokenizer (TokenError, SyntaxError), a broken archive by zipfile (BadZipFile, or RuntimeError
+# for a member flagged encrypted or compressed by an unsupported method)
+DAMAGED_FILE_ERRORS = (OSError, EOFError, zipfile.BadZipFile, SyntaxError, tokenize.TokenError, RuntimeError)
+
+
 def load_numeric_npy(path) -> np.ndarray:
     """A plain (non-object) ``.npy`` array, read without pickle; InputError if unreadable."""
     try:
@@ -85,7 +92,7 @@ def load_numeric_npy(path) -> np.ndarray:
         if "allow_pickle" in str(err):
             raise InputError(path, "the array holds pickled objects where a numeric array was expected") from None
         raise InputError(path, f"unreadable or truncated .npy file ({err})") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as err:
+    except DAMAGED_FILE_ERRORS as err:
         raise InputError(path, f"unreadable .npy file ({err})") from None
 
 

@@ -20,7 +20,6 @@ With every pose zero the template lies along +Y (AMASS clips stand up through th
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +27,7 @@ import numpy as np
 from morph_warp.errors import InputError
 from morph_warp.motion import quat
 from morph_warp.motion.formats._common import check_array, check_fps, make_motion, source_dict
+from morph_warp.motion.formats.ours import open_npz
 from morph_warp.motion.frames import YUP_TO_ZUP_QUAT, zup_to_yup
 from morph_warp.motion.kinematics import forward_kinematics
 from morph_warp.motion.motion import Motion
@@ -75,24 +75,15 @@ def read(path, fps: float | None = None) -> list[Motion]:
         One Motion with joints (T, 24, 3) (FK on the neutral skeleton), rotations (T, 24, 4) and
         root_translation (T, 3), Z-up metres; ``name`` the file stem.
     """
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            keys = set(npz.files)
-            for key in ("poses", "trans"):
-                if key not in keys:
-                    raise InputError(path, f"AMASS file has no '{key}' array")
-            poses = npz["poses"]
-            trans = npz["trans"]
-            fps_key = next((k for k in _FPS_KEYS if k in keys), None)
-            stored = None if fps_key is None else npz[fps_key]
-    except InputError:
-        raise
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            raise InputError(path, "AMASS file holds pickled objects; refusing to load them") from None
-        raise InputError(path, f"unreadable .npz file ({err})") from None
-    except (OSError, EOFError, zipfile.BadZipFile, TypeError) as err:
-        raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
+    with open_npz(path) as npz:
+        keys = set(npz.files)
+        for key in ("poses", "trans"):
+            if key not in keys:
+                raise InputError(path, f"AMASS file has no '{key}' array")
+        poses = npz["poses"]
+        trans = npz["trans"]
+        fps_key = next((k for k in _FPS_KEYS if k in keys), None)
+        stored = None if fps_key is None else npz[fps_key]
     if stored is not None:
         if stored.size != 1 or stored.dtype.kind not in "fiu":
             raise InputError(path, f"'{fps_key}' must be one number, got {stored.dtype} {stored.shape}")

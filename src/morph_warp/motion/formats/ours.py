@@ -32,13 +32,12 @@ from __future__ import annotations
 
 import json
 import contextlib
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from morph_warp.errors import InputError
-from morph_warp.motion.formats._common import atomic_write, check_array, check_fps, make_motion
+from morph_warp.motion.formats._common import DAMAGED_FILE_ERRORS, atomic_write, check_array, check_fps, make_motion
 from morph_warp.motion.motion import Motion
 from morph_warp.motion.skeleton import Skeleton, smpl_skeleton
 
@@ -106,7 +105,7 @@ def open_npz(path):
         if "allow_pickle" in str(err):
             raise InputError(path, "file holds pickled objects; refusing to load them") from None
         raise InputError(path, f"unreadable .npz file ({err})") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as err:
+    except DAMAGED_FILE_ERRORS as err:
         raise InputError(path, f"unreadable or truncated .npz file ({err})") from None
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.lib import format as npformat
 
 from morph_warp.errors import InputError
+from morph_warp.motion.formats._common import DAMAGED_FILE_ERRORS
 
 # (module, name) pairs a numpy-array pickle may reference; numpy 1.x writes numpy.core.*,
 # numpy 2.x writes numpy._core.*; both resolve to the same objects.
@@ -104,7 +105,7 @@ def load_untrusted_npy(path):
             payload = fh.read()
     except InputError:
         raise
-    except (OSError, ValueError) as err:
+    except (ValueError, *DAMAGED_FILE_ERRORS) as err:
         raise InputError(path, f"not a readable .npy file ({err})") from None
     try:
         obj = restricted_loads(payload)
