@@ -26,7 +26,8 @@ class PPOConfig:
     value_coef: float = 1.0
     """weight of the value (critic) loss"""
     max_grad_norm: float = 1.0
-    """gradient norm clip of each optimiser step"""
+    """gradient norm clip of each optimiser step, applied to the actor and the critic separately (the critic's
+    gradient, large while the value targets are far off, must not scale the actor's step down)"""
     actor_hidden: tuple[int, ...] = (1024, 512)
     """hidden layer widths of the actor MLP (ELU activations)"""
     critic_hidden: tuple[int, ...] = (1024, 512)

@@ -97,7 +97,8 @@ class PPO:
             out["loss"].backward()
             if self.grad_hook is not None:
                 self.grad_hook(params)
-            nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+            for group in (self.actor_critic.actor.parameters(), self.actor_critic.critic.parameters()):
+                nn.utils.clip_grad_norm_(group, cfg.max_grad_norm)
             self.optimizer.step()
             sums += torch.stack([out[k].detach() for k in keys])
             count += 1

@@ -59,9 +59,11 @@ class EnvConfig:
     """weight of the angular velocity term"""
     w_energy: float = 0.0005
     """weight of the energy term (-sum |tau * qdot|, watts)"""
-    energy_clip_w: float = 2000.0
-    """the energy term counts at most this much power (W) per step: falling or exploding worlds reached 1e6 W
-    (weighted -500) in an H100 run and drowned the imitation terms"""
+    energy_clip_w: float = 200.0
+    """the energy term counts at most this much power (W) per step, so it costs at most w_energy * 200 = 0.1, a tenth
+    of a perfect imitation step. Unclipped, falling worlds reached 1e6 W (weighted -500) in an H100 run; clipped at
+    2000 W, open-loop PD on the shared clips still drew 230-920 W (median), which made the mean step reward negative
+    on 7 of 14 clips (CPU, 60 steps): ending an episode early then pays, and the policy learnt to fall"""
     energy_grace_steps: int = 3
     """policy steps after a reset during which the energy term is not counted (as PHC): reference state starts
     come with velocities the PD drives do not match yet"""

@@ -1,0 +1,128 @@
+"""Side-by-side training runs of `morph-warp train` with different settings, on one device at once.
+
+    python benchmarks/train_sweep.py --out RUNS --minutes 6 --worlds 4096 --device cuda \\
+        --motions data/mdm_dance data/mdm_text \\
+        --config std05="--ppo.action-std 0.05 --ppo.learning-rate 2e-5 --ppo.desired-kl none" \\
+        --config std02="--ppo.action-std 0.2 --ppo.learning-rate 1e-4"
+
+Every ``--config NAME="FLAGS"`` is one `morph-warp train` process writing ``RUNS/NAME`` (log in
+``RUNS/NAME/log.txt``); all get the same motions, worlds, seed and minutes and run concurrently, so
+they share the device (their steps/s are each a share of it, not a standalone number). The first
+config starts alone and the others follow once it has finished its first iteration, so only one
+process compiles the kernels into the shared cache. Runs are compared at the last iteration every
+run reached (``common_iteration``) and at their own end, over the mean of the 10 iterations up to
+it: success rate (episodes reaching the clip end), episode length, MPJPE, reward. The best config
+(highest success rate, then episode length, at ``common_iteration``) is printed and written to
+``RUNS/best.txt``; the table goes to ``benchmarks/results/<--name>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _report  # noqa: E402
+
+KEYS = ("success_rate", "episode_length", "mpjpe_mm", "reward/total", "approx_kl", "learning_rate")
+
+
+def read_history(path: Path) -> list[dict]:
+    """The iteration rows of a run's history.jsonl ([] when it has none yet)."""
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def window_means(rows: list[dict], upto: int, n: int = 10) -> dict:
+    """Means of KEYS over the ``n`` rows ending at iteration ``upto`` (NaNs skipped; None when none)."""
+    picked = [r for r in rows if upto - n < int(r["iteration"]) <= upto]
+    out = {}
+    for k in KEYS:
+        vals = [float(r[k]) for r in picked if r.get(k) is not None and r[k] == r[k]]
+        out[k] = sum(vals) / len(vals) if vals else None
+    return out
+
+
+def pick_best(summary: dict) -> str:
+    """Name of the config with the highest success rate, then episode length, at the common iteration."""
+    def score(name):
+        m = summary[name]["at_common"]
+        return (m["success_rate"] or 0.0, m["episode_length"] or 0.0)
+    return max(summary, key=score)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, type=Path, help="directory of the runs (one subdirectory per config)")
+    ap.add_argument("--motions", nargs="+", required=True, help="motion files or directories (as for morph-warp train)")
+    ap.add_argument("--config", action="append", required=True, metavar='NAME="FLAGS"',
+                    help="one run: a name and the extra morph-warp train flags (repeat for each run)")
+    ap.add_argument("--minutes", type=float, default=6.0, help="training minutes of every run (default 6)")
+    ap.add_argument("--worlds", type=int, default=4096, help="worlds of every run (default 4096)")
+    ap.add_argument("--device", default="cuda", help="device of every run (default cuda)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
+    ap.add_argument("--name", default="train_sweep", help="results file benchmarks/results/NAME.json")
+    args = ap.parse_args(argv)
+
+    configs = {}
+    for item in args.config:
+        name, sep, flags = item.partition("=")
+        if not sep or not name.isidentifier() or name in configs:
+            ap.error(f"--config wants a new NAME=FLAGS, got {item!r}")
+        configs[name] = shlex.split(flags)
+    args.out.mkdir(parents=True, exist_ok=True)
+    procs = {}
+    for i, (name, flags) in enumerate(configs.items()):
+        run = args.out / name
+        run.mkdir(parents=True, exist_ok=True)
+        cmd = [sys.executable, "-m", "morph_warp", "train", "--motions", *args.motions, "--out", str(run),
+               "--device", args.device, "--worlds", str(args.worlds), "--minutes", str(args.minutes),
+               "--seed", str(args.seed), *flags]
+        procs[name] = (subprocess.Popen(cmd, stdout=open(run / "log.txt", "w"), stderr=subprocess.STDOUT), cmd)
+        print(f"started {name}: {shlex.join(cmd[2:])}", flush=True)
+        if i == 0:  # let the first run compile the kernels alone
+            while not read_history(run / "history.jsonl") and procs[name][0].poll() is None:
+                time.sleep(2)
+    codes = {name: p.wait() for name, (p, _) in procs.items()}
+
+    histories = {name: read_history(args.out / name / "history.jsonl") for name in configs}
+    reached = [len(h) and int(h[-1]["iteration"]) for h in histories.values()]
+    common = min(reached) if reached else 0
+    summary = {}
+    for name, rows in histories.items():
+        last = int(rows[-1]["iteration"]) if rows else 0
+        summary[name] = {"flags": shlex.join(configs[name]), "exit_code": codes[name], "iterations": last,
+                         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
+                         "at_common": window_means(rows, common), "at_end": window_means(rows, last)}
+    best = pick_best(summary) if common else None
+    if best:
+        (args.out / "best.txt").write_text(best + "\n")
+
+    head = ("config", "exit", "iters", "succ@c", "len@c", "mpjpe@c", "succ@end", "len@end", "mpjpe@end", "lr@end")
+    table = []
+    for name, s in summary.items():
+        c, e = s["at_common"], s["at_end"]
+        f = (lambda v, spec: "-" if v is None else format(v, spec))
+        table.append((name, str(s["exit_code"]), str(s["iterations"]), f(c["success_rate"], ".3f"), f(c["episode_length"], ".1f"),
+                      f(c["mpjpe_mm"], ".0f"), f(e["success_rate"], ".3f"), f(e["episode_length"], ".1f"),
+                      f(e["mpjpe_mm"], ".0f"), f(e["learning_rate"], ".2e")))
+    widths = [max(len(r[i]) for r in [head, *table]) for i in range(len(head))]
+    for r in [head, *table]:
+        print("  ".join(v.rjust(w) for v, w in zip(r, widths)))
+    print(f"common iteration {common}; best: {best}")
+    _report.write_result(args.name, {**_report.environment(args.device), "common_iteration": common, "best": best, "worlds": args.worlds,
+                                     "minutes": args.minutes, "motions": args.motions, "runs": summary})
+    return 0 if all(c == 0 for c in codes.values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
