@@ -2,9 +2,10 @@
 
     python scripts/export_policy.py RUN/checkpoint.pt assets/default_policy.pt
 
-Drops the optimiser state (two thirds of a checkpoint) and the torch RNG state; keeps the policy and
-critic weights, the observation normaliser, the Motion VAE, the hard-negative weights, the configs
-and the versions, so ``morph_warp.pipeline.policy`` loads it like any checkpoint.
+Keeps what refinement reads: the actor's weights, the observation normaliser, the configs, the
+versions and the hard-negative weights (a record of which clips were hard). Drops the optimiser state,
+the critic, the Motion VAE and the torch RNG state (about 85% of a checkpoint), so the file cannot
+resume training: ``morph_warp.pipeline.policy.load_policy`` reads it like a checkpoint.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from morph_warp.atomic import atomic_path
 
 def export(src: Path, dst: Path) -> dict:
     ckpt = torch.load(src, map_location="cpu", weights_only=True)
-    ckpt["runner"]["ppo"].pop("optimizer", None)
+    ppo = ckpt["runner"]["ppo"]
+    ppo.pop("optimizer", None)
+    ppo["actor_critic"] = {k: v for k, v in ppo["actor_critic"].items() if not k.startswith("critic.")}
+    ckpt.pop("vae", None)
     ckpt.pop("torch_rng", None)
     ckpt["exported_from"] = {"iteration": ckpt.get("iteration"), "env_steps": ckpt.get("env_steps")}
     with atomic_path(dst) as tmp:

@@ -421,14 +421,22 @@ def test_input_up_axis():
     assert input_up_axis([a, b]) == "Z"
 
 
-def test_slimmed_checkpoint_without_optimiser_loads_the_same_policy(files, tmp_path):
+def test_exported_policy_file_loads_the_same_policy(files, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
     import torch
 
     from morph_warp.pipeline.policy import load_policy
 
-    ckpt = torch.load(files["checkpoint"], map_location="cpu", weights_only=True)
-    ckpt["runner"]["ppo"].pop("optimizer")  # what scripts/export_policy.py drops for the bundled default
-    torch.save(ckpt, tmp_path / "slim.pt")
+    spec = importlib.util.spec_from_file_location("export_policy", Path(__file__).parents[1] / "scripts" / "export_policy.py")
+    export_policy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(export_policy)
+    export_policy.export(files["checkpoint"], tmp_path / "slim.pt")  # what the bundled default goes through
+    slim_data = torch.load(tmp_path / "slim.pt", map_location="cpu", weights_only=True)
+    assert "optimizer" not in slim_data["runner"]["ppo"] and "vae" not in slim_data
+    assert not any(k.startswith("critic.") for k in slim_data["runner"]["ppo"]["actor_critic"])
+    assert (tmp_path / "slim.pt").stat().st_size < 0.5 * Path(files["checkpoint"]).stat().st_size
     full, slim = load_policy(files["checkpoint"]), load_policy(tmp_path / "slim.pt")
     assert (slim.observation_size, slim.action_size) == (full.observation_size, 69) and slim.iteration == 1
     assert slim.env_config.gains == full.env_config.gains and slim.normalizer is not None

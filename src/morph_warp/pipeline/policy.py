@@ -125,7 +125,11 @@ def load_policy(path, device="cpu") -> Policy:
         env_cfg = config_from_dict(EnvConfig, config.get("env"))
         obs_dim, act_dim = _layer_sizes(ppo_state["actor_critic"])
         model = ActorCritic(obs_dim, act_dim, ppo_cfg)
-        model.load_state_dict(ppo_state["actor_critic"])
+        # an exported policy file (scripts/export_policy.py) carries no critic: refinement never uses it
+        weights = dict(ppo_state["actor_critic"])
+        if not any(k.startswith("critic.") for k in weights):
+            weights.update({f"critic.{k}": v for k, v in model.critic.state_dict().items()})
+        model.load_state_dict(weights)
         normalizer = None
         if ppo_state.get("normalizer") is not None:
             normalizer = RunningNormalizer(obs_dim)
