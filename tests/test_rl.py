@@ -237,7 +237,7 @@ def test_runner_stats_bootstrapping_extra_rewards_and_state_round_trip():
     cfg = small_config(steps_per_env=6, minibatches=2)
     runner = OnPolicyRunner(env, cfg, "cpu", extra_rewards=[("bonus", 0.5, bonus)])
     stats = runner.run_iteration()
-    keys = {"iteration", "env_steps", "steps_per_s", "reward/reach", "reward/effort", "reward/bonus", "reward/total",
+    keys = {"iteration", "env_steps", "steps_per_s", "collect_s", "update_s", "reward/reach", "reward/effort", "reward/bonus", "reward/total",
             "episodes", "episode_return", "episode_length", "success_rate", "mpjpe_mm", "value_loss",
             "surrogate_loss", "approx_kl", "clip_fraction", "explained_variance", "learning_rate"}
     assert set(stats) == keys

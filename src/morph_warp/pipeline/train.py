@@ -73,6 +73,9 @@ class TrainConfig:
     """frame rate of the input, overriding the file's own (HumanML3D/MDM files carry none: 20 is assumed)"""
     max_tilt_deg: float = 10.0
     """preprocessing (paper's Alg. 1): a clip whose first frame leans more than this is rotated upright (degrees)"""
+    tf32: bool = True
+    """TensorFloat-32 matrix products in the PPO update and the policy on CUDA (10-bit mantissa inputs, float32
+    accumulation; no effect on CPU)"""
     rerun_worlds: int = 2
     """worlds recorded to --rerun"""
     rerun_steps: int = 150
@@ -312,6 +315,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     from morph_warp.sim.reference import build_reference
 
     main = ctx.is_main
+    torch.backends.cuda.matmul.allow_tf32 = bool(cfg.tf32)
     if ctx.active:
         cfg = dataclasses.replace(cfg, device=ctx.device)  # this rank's own GPU
         if not main:

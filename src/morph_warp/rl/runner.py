@@ -115,7 +115,8 @@ class OnPolicyRunner:
         """Collect one rollout, update the policy, and return this iteration's statistics.
 
         Keys: ``iteration`` (1-based count of iterations run), ``env_steps`` (total world-steps so far),
-        ``steps_per_s`` (world-steps per second of this iteration, collection + update),
+        ``steps_per_s`` (world-steps per second of this iteration, collection + update), ``collect_s`` and
+        ``update_s`` (wall seconds of the rollout and of the PPO update),
         ``reward/<name>`` (mean per-step unweighted value of each env term and extra reward),
         ``reward/total`` (mean per-step reward before time-out bootstrapping), ``episodes`` (episodes
         that ended in this iteration), ``episode_return`` (mean total reward summed over each ended
@@ -127,6 +128,9 @@ class OnPolicyRunner:
         start = time.perf_counter()
         self.actor_critic.train()
         sums = self._collect()
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)  # so collect_s / update_s split the wall time truly
+        collected = time.perf_counter()
         ppo_stats = self.ppo.update(self.storage)
         sums = (sums / torch.tensor([self.cfg.steps_per_env] * (len(self.reward_names) + 2) + [1] * 4,
                                     device=sums.device, dtype=sums.dtype)).tolist()
@@ -135,7 +139,8 @@ class OnPolicyRunner:
         self.iteration += 1
         self.env_steps += steps
         k = len(self.reward_names)
-        stats: dict[str, float] = {"iteration": self.iteration, "env_steps": self.env_steps, "steps_per_s": steps / elapsed}
+        stats: dict[str, float] = {"iteration": self.iteration, "env_steps": self.env_steps, "steps_per_s": steps / elapsed,
+                                   "collect_s": collected - start, "update_s": start + elapsed - collected}
         stats.update({f"reward/{name}": sums[i] for i, name in enumerate(self.reward_names)})
         total, mpjpe, ended, ended_return, ended_length, ended_truncated = sums[k:]
         stats["reward/total"] = total
