@@ -25,7 +25,18 @@ WORLD_SIZE) refines only shard I: the global clip list (every clip of IN, in ord
 blocks of --batch clips and block b goes to shard b mod N. Shard I writes OUT.shard-I-of-N.npz (and
 --json/--rerun/--usd files renamed the same way, --bvh/--humanml3d into DIR/shard-I-of-N); a
 crashed shard is rerun alone. Then morph-warp refine-merge OUT.shard-*-of-N.npz OUT.npz writes the
-same file an unsharded run with the same --batch would (module morph_warp.pipeline.shards)."""
+same file an unsharded run with the same --batch would (module morph_warp.pipeline.shards).
+
+Long clips: a clip longer than --chunk-seconds is simulated in chunks of that length overlapping by
+--chunk-overlap-seconds, each in a world of its own (in parallel) from the reference state at its
+first frame, and stitched back (in each overlap a linear blend from the earlier chunk to the later:
+positions linearly, rotations by slerp). Selection and metrics stay per input clip. The simulation
+then holds at most --batch x chunk frames at once, so a 30-minute clip refines in bounded memory.
+Clips no longer than a chunk are simulated as before (module morph_warp.pipeline.chunks).
+
+Out of memory: when building the simulation or simulating a batch runs out of (GPU or host) memory,
+the number of parallel worlds is halved and the simulation starts over, down to 1 world, with a
+one-line warning; the output is the one --batch of that number gives, and records it as "worlds"."""
 
 COLUMNS = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"))
 PER_CLIP_ROWS = 20
@@ -59,6 +70,12 @@ def add_parser(sub) -> None:
                         "DIR/texts/NAME.txt with the condition, DIR/all.txt), ready for fine-tuning a generator")
     p.add_argument("--keep-convention", action="store_true",
                    help="write OUT and the USD stage Y-up when the inputs are Y-up files (HumanML3D, MDM, BVH); default Z-up")
+    p.add_argument("--chunk-seconds", type=float, default=20.0, metavar="S",
+                   help="simulate clips longer than S seconds in overlapping chunks of S seconds, in parallel worlds, "
+                        "and stitch them (bounded memory for long clips); 0: never (default: 20)")
+    p.add_argument("--chunk-overlap-seconds", type=float, default=2.0, metavar="S",
+                   help="overlap of consecutive chunks, seconds, blended from the earlier chunk to the later one; "
+                        "at most half of --chunk-seconds (default: 2)")
     p.add_argument("--shard", metavar="I/N", default=None,
                    help="refine only shard I of N (blocks of --batch clips, block b to shard b mod N) into "
                         "OUT.shard-I-of-N.npz; default under torchrun: RANK/WORLD_SIZE; merge with refine-merge")
@@ -79,6 +96,10 @@ def _check_arguments(args) -> None:
         raise InputError("--batch", f"must be >= 1, got {args.batch}")
     if args.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {args.seed}")
+    if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds >= 0):
+        raise InputError("--chunk-seconds", f"must be a number >= 0 (0: no chunking), got {args.chunk_seconds}")
+    if not (math.isfinite(args.chunk_overlap_seconds) and args.chunk_overlap_seconds >= 0):
+        raise InputError("--chunk-overlap-seconds", f"must be a number >= 0, got {args.chunk_overlap_seconds}")
     if args.rerun is not None and Path(args.rerun).suffix.lower() != ".rrd":
         raise InputError(args.rerun, "the --rerun recording must be a .rrd file")
     if args.usd is not None and Path(args.usd).suffix.lower() not in (".usda", ".usdc", ".usd"):
@@ -132,6 +153,10 @@ def format_report(result) -> str:
     rate = f" ({sim_s / wall:,.1f}x real time)" if wall > 0 else ""
     lines.append(f"simulated {sim_s:.1f} s of motion in {wall:.1f} s{rate} on {result.settings.get('device')}; "
                  f"total {result.timings['total_s']:.1f} s")
+    stats = getattr(result, "stats", None) or {}
+    if stats.get("chunked_clips"):
+        lines.append(f"{stats['chunked_clips']} clips longer than {result.settings.get('chunk_s'):g} s simulated in "
+                     f"overlapping chunks ({stats['units']} clips and chunks on {stats['worlds']} worlds)")
     return "\n".join(lines)
 
 
@@ -141,7 +166,7 @@ def run(args) -> int:
     from morph_warp.cli.common import expand_inputs
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline import shards
+    from morph_warp.pipeline import chunks, shards
     from morph_warp.pipeline.refine import input_up_axis, read_inputs, refine_motions, write_outputs
     from morph_warp.pipeline.train import check_device
 
@@ -155,11 +180,15 @@ def run(args) -> int:
     motions = read_inputs(expand_inputs(args.inputs), args.format, args.fps)
     up_axis = input_up_axis(motions) if args.keep_convention else "Z"
     policy = load_policy(checkpoint, device=args.device)
+    chunk_s = args.chunk_seconds or None
+    hz = float(policy.env_config.control_hz)
+    chunks.chunk_frames(chunk_s, args.chunk_overlap_seconds, hz)  # bad chunk settings: exit 2 before any work
     world_count, meta_extra = None, None
     if shard is not None:
         indices = shards.shard_indices(len(motions), *shard, args.batch)
         meta_extra = {shards.SHARD_KEY: shards.shard_record(*shard, len(motions), indices, shards.inputs_digest(motions))}
-        world_count = min(args.batch, len(motions))  # the unsharded run's env size
+        # the unsharded run's env size: min(batch, clips and chunks of every clip)
+        world_count = min(args.batch, chunks.unit_count(motions, hz, chunk_s, args.chunk_overlap_seconds))
         motions = [motions[k] for k in indices]
         for name in ("out", "json", "rerun", "usd", "bvh", "humanml3d"):
             if getattr(args, name) is not None:
@@ -168,7 +197,8 @@ def run(args) -> int:
             from morph_warp import __version__
             from morph_warp.pipeline.refine import run_settings
 
-            meta = {**run_settings(policy, args.device, args.batch, args.seed, args.tau), "ifr": None, "up_axis": up_axis,
+            meta = {**run_settings(policy, args.device, args.batch, args.seed, args.tau, world_count, chunk_s,
+                                   args.chunk_overlap_seconds), "ifr": None, "up_axis": up_axis,
                     "morph_warp_version": __version__, **meta_extra}
             print(f"shard {shard[0]}/{shard[1]} holds no clips; wrote {shards.write_empty_shard(args.out, meta, up_axis)}")
             return 0
@@ -185,7 +215,9 @@ def run(args) -> int:
 
     try:
         result = refine_motions(motions, policy, device=args.device, batch=args.batch, tau_m=args.tau, seed=args.seed,
-                                record=args.rerun is not None, progress=progress, world_count=world_count)
+                                record=args.rerun is not None, progress=progress, world_count=world_count,
+                                chunk_s=chunk_s, chunk_overlap_s=args.chunk_overlap_seconds,
+                                warn=lambda line: tqdm.write(line, file=sys.stderr))
     finally:
         for bar in bars.values():
             bar.close()

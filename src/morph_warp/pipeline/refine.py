@@ -17,8 +17,16 @@ Flow of :func:`refine_motions` (every clip, in batches of parallel simulated wor
   clips not accepted. Metrics (``metrics.motion_metrics``) of the input, the refined and the selected
   motion are computed on the CPU.
 
+Long clips (longer than ``chunk_s`` at the policy rate) are simulated in overlapping chunks, each
+a world of its own started from the reference state at its first frame, and stitched back into one
+simulation per clip before the selection (``pipeline.chunks``): the device then holds at most
+worlds x chunk frames of trajectory, whatever the clips' lengths. A run in which no clip is longer
+than a chunk is the same computation as without chunking. When building the env or simulating
+runs out of memory, the number of parallel worlds is halved and the simulation starts over
+(``pipeline.batching``), with a one-line warning; the result is the one ``batch`` = that number gives.
+
 Nothing is sampled (the policy's mean action, fixed starts): on the CPU the same inputs,
-checkpoint, batch size, seed and device give bitwise identical outputs (``tests/test_refine.py``).
+checkpoint, batch size, chunking, seed and device give bitwise identical outputs (``tests/test_refine.py``).
 On CUDA that also needs the simulator's kernels to be reproducible, which is not verified here.
 """
 
@@ -34,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from morph_warp.errors import InputError
+from morph_warp.pipeline.chunks import DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S
 
 DEFAULT_TAU_M = 0.5
 DEFAULT_BATCH = 256
@@ -78,7 +87,11 @@ class RefineResult:
         tau_m: the imitation-selection threshold used (metres).
         control_hz: the policy rate (Hz).
         timings: wall seconds of ``prepare_s``, ``env_build_s``, ``simulate_s``, ``metrics_s``, ``total_s``.
-        settings: run settings (checkpoint, device, batch, seed...) for the output file's metadata.
+        settings: run settings (checkpoint, device, batch, worlds, chunking, seed...) for the output file's metadata.
+        stats: simulation sizes: ``worlds`` (parallel worlds of the env that ran), ``units`` (clips and
+            chunks simulated), ``chunked_clips`` (clips cut into chunks), ``trajectory_frames`` (most
+            body-transform frames held on the device at once, frames x worlds of a batch's buffer),
+            ``oom_retries`` (times the worlds were halved after running out of memory).
     """
 
     clips: list
@@ -88,6 +101,7 @@ class RefineResult:
     control_hz: float
     timings: dict
     settings: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
 
     def selected_motions(self) -> list:
         """The selected motion of each clip: the refined Motion when accepted, else the input as given."""
@@ -256,7 +270,9 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
             (``pipeline.shards``). Batches of fewer clips repeat their first clip in the spare worlds.
 
     Returns:
-        (one SimulatedClip per clip in reference order, timings ``env_build_s`` and ``simulate_s``).
+        (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
+        ``worlds`` (of the env), ``trajectory_frames`` (most frames x worlds of body transforms one
+        batch held on the device)}).
 
     Raises:
         InputError: the checkpoint's policy does not fit the environment's observations or actions.
@@ -276,12 +292,14 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
     t1 = time.perf_counter()
     results: list[SimulatedClip] = []
     step = min(worlds, max(1, int(batch)))
+    buffer_frames = 0
     for start in range(0, clip_count, step):
         ids = np.arange(start, min(start + step, clip_count))
         clips = np.concatenate([ids, np.full(worlds - len(ids), ids[0])]).astype(np.int32)
+        buffer_frames = max(buffer_frames, int(reference.clip_length[ids].max()) * worlds)  # _simulate_batch's buffer
         results += _simulate_batch(env, policy, clips, len(ids), record, progress)
     t2 = time.perf_counter()
-    return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1}
+    return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1, "worlds": worlds, "trajectory_frames": buffer_frames}
 
 
 # ----------------------------------------------------------------------------------- selection, metrics
@@ -363,7 +381,9 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
 
 
 def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
-                   record: bool = False, progress=None, world_count: int | None = None) -> RefineResult:
+                   record: bool = False, progress=None, world_count: int | None = None,
+                   chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S,
+                   warn=None) -> RefineResult:
     """Refine clips with a policy (the module docstring describes the steps).
 
     Args:
@@ -375,21 +395,27 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         seed: seeds torch and the env's random stream.
         record: keep per-frame reward terms and env MPJPE in ``RefineResult.simulated`` (for rerun).
         progress: optional ``fn(stage, count)``: ``count`` more clips are through stage "prepare"
-            (preprocessed, input metrics), "simulate" (simulation finished) or "select" (refined
-            motion resampled, MPJPE, selection, metrics).
-        world_count: worlds of the simulation env (see :func:`simulate`; default min(batch, clips)).
+            (preprocessed, input metrics), "simulate" (simulation finished; with chunks, in
+            proportion of the chunks done) or "select" (refined motion resampled, MPJPE, selection, metrics).
+        world_count: worlds of the simulation env (see :func:`simulate`; default min(batch, clips
+            and chunks)); a shard passes the unsharded run's.
+        chunk_s: clips longer than this (seconds) are simulated in chunks of this length
+            (``pipeline.chunks``); None or 0: never.
+        chunk_overlap_s: overlap of consecutive chunks, seconds (at most half a chunk).
+        warn: ``fn(line)`` told when the worlds are halved after an out-of-memory error (default: stderr).
 
     Returns:
         A :class:`RefineResult`.
 
     Raises:
-        InputError: a clip the reference cannot use (shorter than 2 frames at the policy rate), or a
-            policy that does not fit the humanoid.
+        InputError: a clip the reference cannot use (shorter than 2 frames at the policy rate), bad
+            chunk settings, or a policy that does not fit the humanoid.
     """
     import torch
 
     from morph_warp.metrics import motion_metrics
     from morph_warp.motion.preprocess import preprocess
+    from morph_warp.pipeline import batching, chunks
     from morph_warp.sim.reference import build_reference
 
     motions = list(motions)
@@ -400,8 +426,9 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     if int(batch) < 1:
         raise InputError("--batch", f"must be >= 1, got {batch}")
     report = progress or (lambda stage, count: None)
-    torch.manual_seed(int(seed))
     control_hz = float(policy.env_config.control_hz)
+    chunk, overlap = chunks.chunk_frames(chunk_s, chunk_overlap_s, control_hz)
+    torch.manual_seed(int(seed))
     t0 = time.perf_counter()
     prepared, before = [], []
     for m in motions:
@@ -412,25 +439,85 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         reference = build_reference(prepared, control_hz)
     except ValueError as err:
         raise InputError(None, str(err)) from None
+    units = chunks.plan_units(reference.clip_length, chunk, overlap)
+    split = chunks.is_split(units, reference.clip_count)
+    sim_reference = chunks.split_reference(reference, units) if split else reference
     t1 = time.perf_counter()
-    simulated, sim_times = simulate(reference, policy, device=device, batch=batch, seed=seed, record=record,
-                                    progress=lambda count: report("simulate", count), world_count=world_count)
+    simulated, sim_info, worlds, retries = _simulate_with_fallback(
+        sim_reference, policy, device, batch, seed, record, world_count, len(motions),
+        lambda count: report("simulate", count), warn or batching.warn_stderr)
+    if split:
+        simulated = chunks.stitch_all(simulated, units, reference)
     t2 = time.perf_counter()
     clips = []
     for m, pre, sim, mb in zip(motions, prepared, simulated, before):
         clips.append(select_clip(m, pre, sim, control_hz, tau_m, mb))
         report("select", 1)
     t3 = time.perf_counter()
-    timings = {"prepare_s": t1 - t0, **sim_times, "metrics_s": t3 - t2, "total_s": t3 - t0}
+    timings = {"prepare_s": t1 - t0, "env_build_s": sim_info["env_build_s"], "simulate_s": sim_info["simulate_s"],
+               "metrics_s": t3 - t2, "total_s": t3 - t0}
+    chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
+    stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked,
+             "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries}
     return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
-                        timings=timings, settings=run_settings(policy, device, batch, seed, tau_m))
+                        timings=timings, stats=stats,
+                        settings=run_settings(policy, device, batch, seed, tau_m, worlds, chunk_s, chunk_overlap_s))
 
 
-def run_settings(policy, device, batch: int, seed: int, tau_m: float) -> dict:
-    """The run settings a refine output records in its metadata (``RefineResult.settings``)."""
+def _simulate_with_fallback(reference, policy, device, batch, seed, record, world_count, clip_count, progress, warn,
+                            simulate_fn=None):
+    """:func:`simulate` of every unit of ``reference``, halving the worlds after an out-of-memory error.
+
+    ``progress(count)`` hears clips (``clip_count`` in all; units are counted in proportion), never
+    more than once for the same work when an attempt is repeated. ``simulate_fn`` replaces
+    :func:`simulate` (same signature; tests give it a memory limit).
+
+    Returns:
+        (SimulatedClips per unit, simulate's info dict, the worlds that ran, how many retries).
+    """
+    from morph_warp.pipeline import batching
+
+    units = reference.clip_count
+    first = max(1, int(world_count)) if world_count is not None else max(1, min(int(batch), units))
+    done = {"best": 0, "reported": 0}
+
+    def attempt(n: int):
+        count = [0]
+
+        def on_units(newly: int) -> None:
+            count[0] += newly
+            if count[0] > done["best"]:
+                done["best"] = count[0]
+                clips = done["best"] * clip_count // units
+                if clips > done["reported"]:
+                    progress(clips - done["reported"])
+                    done["reported"] = clips
+
+        # n worlds: the same env and batches as a run with batch n (a shard's env size shrinks likewise)
+        return (simulate_fn or simulate)(reference, policy, device=device, batch=min(int(batch), n), seed=seed,
+                                         record=record, progress=on_units, world_count=None if world_count is None else n)
+
+    retries = [0]
+
+    def counted_warn(line: str) -> None:
+        retries[0] += 1
+        warn(line)
+
+    (results, info), worlds = batching.shrink_on_oom(attempt, first, warn=counted_warn)
+    return results, info, worlds, retries[0]
+
+
+def run_settings(policy, device, batch: int, seed: int, tau_m: float, worlds: int | None = None,
+                 chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S) -> dict:
+    """The run settings a refine output records in its metadata (``RefineResult.settings``).
+
+    ``worlds`` is the env's world count that ran (smaller than the batch after an out-of-memory
+    retry); ``chunk_s`` None (or 0) is recorded as None: no chunking.
+    """
     return {"checkpoint": str(policy.path), "checkpoint_iteration": policy.iteration, "device": str(device),
-            "batch": int(batch), "seed": int(seed), "tau_m": float(tau_m), "control_hz": float(policy.env_config.control_hz),
-            "max_tilt_deg": policy.max_tilt_deg}
+            "batch": int(batch), "worlds": None if worlds is None else int(worlds), "seed": int(seed), "tau_m": float(tau_m),
+            "chunk_s": float(chunk_s) if chunk_s else None, "chunk_overlap_s": float(chunk_overlap_s) if chunk_s else None,
+            "control_hz": float(policy.env_config.control_hz), "max_tilt_deg": policy.max_tilt_deg}
 
 
 # ---------------------------------------------------------------------------------------------- outputs
@@ -532,7 +619,7 @@ def report_dict(result: RefineResult) -> dict:
     speed = {"simulated_motion_s": sim_s, "simulate_wall_s": result.timings["simulate_s"],
              "real_time_factor": sim_s / result.timings["simulate_s"] if result.timings["simulate_s"] > 0 else None}
     return {"clips": clips, "summary": result.summary(), "settings": result.settings, "timings": result.timings,
-            "speed": speed}
+            "simulation": result.stats, "speed": speed}
 
 
 def write_outputs(result: RefineResult, out, up_axis: str = "Z", json_path=None, rerun=None, usd=None, bvh=None,
