@@ -163,6 +163,8 @@ def imitation_reward_kernel(
     k_vel: float,
     k_angvel: float,
     max_mpjpe: float,
+    max_speed: float,
+    max_angvel: float,
     # outputs
     terms: wp.array2d[float],
     mpjpe: wp.array[float],
@@ -192,6 +194,8 @@ def imitation_reward_kernel(
         err += wp.length(dp)
         if not (wp.isfinite(p) and wp.isfinite(v) and wp.isfinite(om)):
             finite = 0
+        elif wp.length(v) > max_speed or wp.length(om) > max_angvel:
+            finite = 0  # exploded: finite but not a body's motion; treated like a non-finite state
     fb = float(B)
     power = float(0.0)
     for d in range(dofs_per_world - hinge_dof_start):
@@ -242,8 +246,13 @@ def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_co
     )
 
 
-def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body_count, layout, gains, max_mpjpe, out, device=None):
+def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body_count, layout, gains, max_mpjpe, out, device=None,
+                  max_speed=1.0e30, max_angvel=1.0e30):
     """Reward terms, MPJPE, termination and truncation of all worlds.
+
+    A world with a non-finite state, or a body faster than ``max_speed`` (m/s, centre-of-mass
+    speed) or spinning faster than ``max_angvel`` (rad/s), gets zero terms, MPJPE 2 x max_mpjpe
+    and is terminated.
 
     Args:
         joints: (joint_q, joint_qd, joint_target) flat Newton arrays.
@@ -259,7 +268,8 @@ def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body
         imitation_reward_kernel,
         dim=n,
         inputs=[body_q, body_qd, body_com, *joints, dof_ke, dof_kd, *ref, frame, clip_last, body_count, *layout,
-                float(k_rot), float(k_pos), float(k_vel), float(k_angvel), float(max_mpjpe)],
+                float(k_rot), float(k_pos), float(k_vel), float(k_angvel), float(max_mpjpe),
+                float(max_speed), float(max_angvel)],
         outputs=list(out),
         device=device,
     )
@@ -310,7 +320,8 @@ def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
     return np.concatenate([p[:, 0, 2:3]] + [b.reshape(n, -1) for b in blocks], -1)
 
 
-def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, layout, gains, max_mpjpe):
+def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, layout, gains, max_mpjpe,
+                 max_speed=np.inf, max_angvel=np.inf):
     """numpy twin of ``imitation_reward_kernel`` -> (terms (N,5), mpjpe (N,), terminated, truncated)."""
     n = frame.shape[0]
     cpw, dpw, hc, hd = layout
@@ -332,8 +343,10 @@ def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, la
     ], -1)
     mpjpe = np.mean(np.linalg.norm(rpos[frame] - p, axis=-1), -1)
     terminated = (mpjpe > max_mpjpe).astype(np.int32)
-    # a world with a non-finite state gets zero terms, MPJPE 2 x max and is terminated
+    # a world with a non-finite or exploded state gets zero terms, MPJPE 2 x max and is terminated
     bad = ~(np.isfinite(p).all((-1, -2)) & np.isfinite(v).all((-1, -2)) & np.isfinite(om).all((-1, -2)) & np.isfinite(terms[:, 4]))
+    with np.errstate(invalid="ignore"):
+        bad |= (np.linalg.norm(v, axis=-1) > max_speed).any(-1) | (np.linalg.norm(om, axis=-1) > max_angvel).any(-1)
     terms[bad] = 0.0
     mpjpe = np.where(bad, 2.0 * max_mpjpe, mpjpe)
     terminated[bad] = 1

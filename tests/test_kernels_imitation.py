@@ -79,3 +79,30 @@ def test_launcher_rejects_wrong_shapes(data):
     obs = wp.zeros((N, 5), dtype=wp.float32)
     with pytest.raises(ValueError, match="obs"):
         K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, obs)
+
+
+def test_reward_terminates_exploded_worlds_like_numpy(data):
+    """Worlds with a body above the speed or spin limit are terminated with zero terms; the others are untouched."""
+    d = dict(data)
+    body_qd = data["body_qd"].copy().reshape(N, B, 6)
+    body_qd[1, 5, :3] = [80.0, 0.0, 0.0]  # 80 m/s linear (the com term adds under 1 m/s here)
+    body_qd[4, 17, 3:] = [0.0, 250.0, 0.0]  # 250 rad/s spin
+    d["body_qd"] = body_qd.reshape(N * B, 6)
+    a = _wp(d)
+    a["body_qd"] = wp.array(d["body_qd"], dtype=wp.spatial_vector)
+    gains = (0.3, 100.0, 0.1, 0.1)
+    out = (wp.zeros((N, 5), dtype=wp.float32), wp.zeros(N, dtype=wp.float32), wp.zeros(N, dtype=wp.int32), wp.zeros(N, dtype=wp.int32))
+    joints = tuple(wp.array(j) for j in data["joints"])
+    K.launch_reward(a["body_q"], a["body_qd"], a["body_com"], joints, a["ref"], a["frame"], a["clip_last"], B,
+                    (CPW, DPW, HC, HD), (wp.array(data["ke"]), wp.array(data["kd"]), *gains), 10.0, out,
+                    max_speed=50.0, max_angvel=200.0)
+    terms, mpjpe, term, trunc = K.reward_numpy(
+        d["body_q"], d["body_qd"], d["body_com"], data["joints"], d["ref"], d["frame"], d["clip_last"], B,
+        (CPW, DPW, HC, HD), (data["ke"], data["kd"], *gains), 10.0, max_speed=50.0, max_angvel=200.0)
+    np.testing.assert_allclose(out[0].numpy(), terms, rtol=2e-4, atol=1e-5)
+    np.testing.assert_allclose(out[1].numpy(), mpjpe, rtol=1e-5)
+    np.testing.assert_array_equal(out[2].numpy(), term)
+    np.testing.assert_array_equal(out[3].numpy(), trunc)
+    assert term[1] == 1 and term[4] == 1 and (terms[[1, 4]] == 0).all() and mpjpe[1] == mpjpe[4] == 20.0
+    others = [0, 2, 3, 5, 6]
+    assert (term[others] == 0).all(), "max_mpjpe 10 m: no other world terminates"

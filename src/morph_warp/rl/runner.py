@@ -97,7 +97,9 @@ class OnPolicyRunner:
             total = env.reward.to(dev).float().clone()
             step_terms = [env.terms.to(dev).float().mean(0)]
             for _, weight, fn in self.extra_rewards:
-                extra = fn(obs_before, env.obs.to(dev), done).to(dev).float() * (1.0 - done)
+                extra = fn(obs_before, env.obs.to(dev), done).to(dev).float()
+                # 0 for done worlds, and a non-finite value never reaches the returns (NaN * 0 would be NaN)
+                extra = torch.where((done == 0) & torch.isfinite(extra), extra, torch.zeros_like(extra))
                 total += weight * extra
                 step_terms.append(extra.mean().view(1))
             self._episode_return += total

@@ -41,6 +41,12 @@ class EnvConfig:
     """radians per unit action in residual mode"""
     max_mpjpe_m: float = 0.5
     """early termination when the mean body position error exceeds this (metres)"""
+    max_body_speed: float = 50.0
+    """a world with a body centre of mass faster than this (m/s) has exploded: it is terminated like a non-finite state.
+    Such worlds (finite but absurd velocities) otherwise stay alive while their positions are near the reference and
+    put values of 1e4 and more into the observations, which ruin the running observation normaliser"""
+    max_body_angvel: float = 200.0
+    """the same for a body's angular speed (rad/s); fast human limbs spin at tens of rad/s"""
     k_rot: float = 10.0
     """sharpness of the rotation term exp(-k mean angle^2), 1/rad^2"""
     k_pos: float = 100.0
@@ -250,7 +256,8 @@ class ImitationEnv:
             self._frame, self._clip_last, self.body_count,
             (lay.joint_coord_count, lay.joint_dof_count, lay.hinge_coord_start, lay.hinge_dof_start),
             (w.model.joint_target_ke, w.model.joint_target_kd, cfg.k_rot, cfg.k_pos, cfg.k_vel, cfg.k_angvel),
-            cfg.max_mpjpe_m, (self._terms, self._mpjpe, self._terminated, self._truncated), device=d)
+            cfg.max_mpjpe_m, (self._terms, self._mpjpe, self._terminated, self._truncated), device=d,
+            max_speed=cfg.max_body_speed, max_angvel=cfg.max_body_angvel)
         wp.launch(env_ops.combine_reward_kernel, dim=n,
                   inputs=[self._terms, self._term_weights, self._terminated, self._truncated,
                           imitation.REWARD_TERMS.index("energy"), float(cfg.energy_clip_w), int(cfg.energy_grace_steps)],
