@@ -6,10 +6,11 @@ import argparse
 import sys
 
 from morph_warp import __version__
-from morph_warp.cli import doctor_cmd, eval_cmd, generate_cmd, refine_cmd, refine_merge_cmd, train_cmd, view_cmd
+from morph_warp.cli import (doctor_cmd, eval_cmd, generate_cmd, generator_cmd, loop_cmd, refine_cmd, refine_merge_cmd,
+                            train_cmd, view_cmd)
 
 # each command module exposes add_parser(subparsers) and run(args) -> int
-COMMANDS = (eval_cmd, generate_cmd, train_cmd, refine_cmd, refine_merge_cmd, view_cmd, doctor_cmd)
+COMMANDS = (eval_cmd, generate_cmd, train_cmd, refine_cmd, refine_merge_cmd, generator_cmd, loop_cmd, view_cmd, doctor_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:
