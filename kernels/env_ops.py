@@ -117,6 +117,7 @@ def reset_worlds_kernel(
     frame: wp.array[wp.int32],
     ref_q: wp.array[float],
     ref_qd: wp.array[float],
+    ref_lift: wp.array[float],
     root_com: wp.array[wp.vec3],
     coords: int,
     dofs: int,
@@ -127,7 +128,8 @@ def reset_worlds_kernel(
     world_mask: wp.array[wp.bool],
     articulation_mask: wp.array[wp.bool],
 ):
-    """Reference state initialisation of world w at its (new) frame; marks it in the reset masks.
+    """Reference state initialisation of world w at its (new) frame, raised by ``ref_lift[frame]`` metres
+    (root z); marks it in the reset masks.
     The free joint's linear velocity is the COM's (Newton's convention): v_origin + w x (R com)."""
     w = wp.tid()
     on = need[w] != 0
@@ -139,6 +141,8 @@ def reset_worlds_kernel(
     for i in range(coords):
         joint_q[w * coords + i] = ref_q[f * coords + i]
         target[w * coords + i] = ref_q[f * coords + i]
+    joint_q[w * coords + 2] = ref_q[f * coords + 2] + ref_lift[f]
+    target[w * coords + 2] = joint_q[w * coords + 2]
     q_root = wp.quat(ref_q[f * coords + 3], ref_q[f * coords + 4], ref_q[f * coords + 5], ref_q[f * coords + 6])
     v = wp.vec3(ref_qd[f * dofs + 0], ref_qd[f * dofs + 1], ref_qd[f * dofs + 2])
     om = wp.vec3(ref_qd[f * dofs + 3], ref_qd[f * dofs + 4], ref_qd[f * dofs + 5])
@@ -184,9 +188,11 @@ def combine_reward_numpy(terms, term_weights, terminated, truncated, done_before
     return reward, done, ret + reward, length + 1
 
 
-def reset_state_numpy(frame, ref_q, ref_qd, root_com, coords, dofs):
-    """(joint_q (N, coords), joint_qd (N, dofs)) of worlds reset at ``frame``."""
+def reset_state_numpy(frame, ref_q, ref_qd, root_com, coords, dofs, ref_lift=None):
+    """(joint_q (N, coords), joint_qd (N, dofs)) of worlds reset at ``frame`` (root z raised by ``ref_lift[frame]``)."""
     q = ref_q.reshape(-1, coords)[frame].astype(np.float64)
+    if ref_lift is not None:
+        q[:, 2] += np.asarray(ref_lift, np.float64)[frame]
     qd = ref_qd.reshape(-1, dofs)[frame].astype(np.float64)
     x, y, z, w_ = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
     u = np.stack([x, y, z], -1)

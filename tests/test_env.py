@@ -104,3 +104,46 @@ def test_start_clips_without_auto_reset_holds_at_the_clip_end():
     # world 1 (6 frames) reached its end on step 5 and stays there, truncated, without a reset
     assert e.frame.tolist() == [int(starts[1]) + 8, int(starts[0]) + 5]
     assert e.truncated.tolist() == [0, 1] and e.world_clip.tolist() == [1, 0]
+
+
+@pytest.mark.parametrize("ground", [True, False])
+def test_reset_of_a_sunken_reference_puts_the_body_on_the_floor(ground):
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+    from morph_warp.motion.surface import lowest_height
+
+    clip = standing_clip(frames=10)
+    sunk = Motion(joints=clip.joints - [0.0, 0.0, 0.1], fps=clip.fps, rotations=clip.rotations,
+                  root_translation=clip.root_translation - [0.0, 0.0, 0.1], name="sunk")
+    ref = build_reference([sunk], 30.0)
+    e = ImitationEnv(ref, EnvConfig(world_count=2, ground_resets=ground, auto_reset=False), device="cpu")
+    e.start_clips(np.zeros(2, np.int32))
+    body_q = e.state.body_q.numpy().reshape(2, -1, 7)
+    h_ref = lowest_height(smpl_body_shapes(), np.concatenate([ref.body_pos[:1], ref.body_rot[:1]], -1))[0]
+    h_sim = lowest_height(smpl_body_shapes(), body_q)
+    assert h_ref == pytest.approx(-0.1, abs=2e-3)
+    np.testing.assert_allclose(h_sim, 0.0 if ground else h_ref, atol=1e-4)
+
+
+def test_reset_of_a_floating_reference_is_not_lowered():
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+    from morph_warp.motion.surface import lowest_height
+
+    clip = standing_clip(frames=10)
+    up = Motion(joints=clip.joints + [0.0, 0.0, 0.2], fps=clip.fps, rotations=clip.rotations,
+                root_translation=clip.root_translation + [0.0, 0.0, 0.2], name="floating")
+    e = ImitationEnv(build_reference([up], 30.0), EnvConfig(world_count=2, auto_reset=False), device="cpu")
+    e.start_clips(np.zeros(2, np.int32))
+    np.testing.assert_allclose(lowest_height(smpl_body_shapes(), e.state.body_q.numpy().reshape(2, -1, 7)), 0.2, atol=2e-3)
+
+
+def test_reset_states_and_targets_respect_the_joint_limits(env):
+    from morph_warp.motion.joint_coords import default_hinge_limits
+
+    lay = env.layout
+    limits = default_hinge_limits().reshape(-1, 2)
+    np.testing.assert_allclose(lay.hinge_lower, limits[:, 0], atol=1e-6)  # the decomposition fits the asset's limits
+    np.testing.assert_allclose(lay.hinge_upper, limits[:, 1], atol=1e-6)
+    q = env.ref_q.numpy().reshape(env.reference.frame_count, -1)[:, lay.hinge_coord_start:]
+    assert ((q >= lay.hinge_lower - 1e-6) & (q <= lay.hinge_upper + 1e-6)).all()
+    raw = env.reference.joint_q[:, 7:]
+    assert ((raw < lay.hinge_lower - 0.05) | (raw > lay.hinge_upper + 0.05)).any(), "the sample clip needs the clamp"

@@ -122,3 +122,29 @@ def test_newton_fk_matches_numpy_fk():
         np.testing.assert_allclose(body_q[:, :3], p[i], atol=1e-5)
         assert _quat_close(body_q[:, 3:], g[i]).max() < 1e-5
     assert layout.body_names == smpl_skeleton().names
+
+
+def test_other_euler_branch_is_the_same_rotation_and_fits_a_deep_knee_bend():
+    rng = np.random.default_rng(8)
+    limits = jc.default_hinge_limits()
+    axes = jc.default_hinge_axes()
+    assert limits.shape == (23, 3, 2) and (limits[..., 0] <= limits[..., 1]).all()
+    for j in (1, 4, 16):  # hip, knee, shoulder (z, x, y order)
+        order = tuple(axes[j])
+        angles = rng.uniform(-np.pi, np.pi, size=(200, 1, 3)) * [1.0, 0.5, 1.0]
+        picked = jc.select_hinge_branch(angles, limits[j - 1:j])
+        q0, q1 = jc.euler_to_quat(angles, order), jc.euler_to_quat(picked, order)
+        np.testing.assert_allclose(np.abs((q0 * q1).sum(-1)), 1.0, atol=1e-9)  # same rotation, up to sign
+        assert (picked >= -np.pi).all() and (picked < np.pi).all()
+    # a knee bent 120 degrees about its flexion axis: the principal triple (|b| <= 90 deg) is outside the limits
+    knee = jc.default_hinge_axes()[4]
+    assert (limits[3, :, 1] > 2.0).sum() == 1, "the knee has one wide hinge"
+    wide = int(np.argmax(limits[3, :, 1]))
+    bend = np.zeros(3)
+    bend[wide] = np.radians(120.0)
+    rot = jc.euler_to_quat(bend, tuple(knee))
+    principal = jc.quat_to_euler(rot, tuple(knee))
+    chosen = jc.select_hinge_branch(principal[None], limits[3:4])[0]
+    np.testing.assert_allclose(chosen, bend, atol=1e-9)
+    if wide == 1:
+        assert np.abs(principal - bend).max() > 1.0, "the principal branch is the other one"

@@ -145,6 +145,7 @@ def test_reset_worlds_matches_numpy_and_leaves_others():
     rng = np.random.default_rng(50)
     ref_q = _ref_q(rng)
     ref_qd = rng.normal(size=F * DOFS).astype(np.float32)
+    ref_lift = (0.1 * rng.normal(size=F)).astype(np.float32)
     root_com = (0.1 * rng.normal(size=(N, 3))).astype(np.float32)
     frame = rng.integers(0, F, size=N).astype(np.int32)
     need = np.array([1, 0, 1, 1, 0, 0, 1, 0, 1], np.int32)
@@ -155,13 +156,14 @@ def test_reset_worlds_matches_numpy_and_leaves_others():
     world_mask = wp.array(~need.astype(bool), dtype=wp.bool, device=DEV)  # stale values: must be overwritten
     art_mask = wp.array(~need.astype(bool), dtype=wp.bool, device=DEV)
     wp.launch(K.reset_worlds_kernel, dim=N,
-              inputs=[_i32(need), _i32(frame), _f32(ref_q), _f32(ref_qd), wp.array(root_com, dtype=wp.vec3, device=DEV),
+              inputs=[_i32(need), _i32(frame), _f32(ref_q), _f32(ref_qd), _f32(ref_lift), wp.array(root_com, dtype=wp.vec3, device=DEV),
                       COORDS, DOFS],
               outputs=[joint_q, joint_qd, target, world_mask, art_mask], device=DEV)
     on = need != 0
     np.testing.assert_array_equal(world_mask.numpy(), on)
     np.testing.assert_array_equal(art_mask.numpy(), on)
-    e_q, e_qd = K.reset_state_numpy(frame, ref_q, ref_qd, root_com.astype(np.float64), COORDS, DOFS)
+    e_q, e_qd = K.reset_state_numpy(frame, ref_q, ref_qd, root_com.astype(np.float64), COORDS, DOFS, ref_lift)
+    assert np.abs(e_q[:, 2] - ref_q.reshape(F, COORDS)[frame, 2]).max() > 0.01, "the lift is exercised"
     q, qd, t = joint_q.numpy().reshape(N, COORDS), joint_qd.numpy().reshape(N, DOFS), target.numpy().reshape(N, COORDS)
     np.testing.assert_allclose(q[on], e_q[on], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(t[on], e_q[on], rtol=1e-6, atol=1e-6)

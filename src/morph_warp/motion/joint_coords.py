@@ -93,8 +93,51 @@ def quat_to_euler(q: np.ndarray, order) -> np.ndarray:
     return np.stack([a, b, c], axis=-1)
 
 
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    """Angles (radians) wrapped into [-pi, pi)."""
+    return (np.asarray(x, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def default_hinge_limits() -> np.ndarray:
+    """(23, 3, 2) float64 lower/upper limits (radians) of the bundled humanoid's hinges, bodies 1..23 in
+    SMPL order, each body's hinges in its hinge order (the layout of ``joint_q[7:]``)."""
+    from morph_warp.motion.joint_limits import joint_ranges
+    from morph_warp.motion.skeleton import smpl_skeleton
+
+    names, axes = smpl_skeleton().names, default_hinge_axes()
+    return np.stack([joint_ranges(names[j])[axes[j]] for j in range(1, JOINT_COUNT)])
+
+
+def select_hinge_branch(angles: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Of the two Euler triples of each rotation, the one that best respects the hinge limits.
+
+    A rotation R_i(a) R_j(b) R_k(c) (distinct axes) is also R_i(a + pi) R_j(pi - b) R_k(c + pi).
+    :func:`quat_to_euler` returns the branch with |b| <= pi/2, so a knee bent past 90 degrees about
+    its middle axis comes out as the other triple, about pi outside the limits of the first and
+    last hinge. Here each triple is replaced by the other one (wrapped into [-pi, pi)) where that
+    has the smaller summed squared excess over ``limits``.
+
+    Args:
+        angles: (..., J, 3) Euler triples from :func:`quat_to_euler`, radians.
+        limits: (J, 3, 2) lower/upper limit of every hinge, radians.
+
+    Returns:
+        (..., J, 3) float64 triples describing the same rotations.
+    """
+    angles = np.asarray(angles, dtype=np.float64)
+    lower, upper = np.asarray(limits, dtype=np.float64)[..., 0], np.asarray(limits, dtype=np.float64)[..., 1]
+    other = wrap_angle(np.stack([angles[..., 0] + np.pi, np.pi - angles[..., 1], angles[..., 2] + np.pi], -1))
+
+    def excess(x):
+        return (np.clip(lower - x, 0.0, None) ** 2 + np.clip(x - upper, 0.0, None) ** 2).sum(-1)
+
+    use_other = excess(other) < excess(angles)
+    return np.where(use_other[..., None], other, angles)
+
+
 def local_rotations_to_joint_q(
-    rotations: np.ndarray, root_translation: np.ndarray, hinge_axes: np.ndarray | None = None
+    rotations: np.ndarray, root_translation: np.ndarray, hinge_axes: np.ndarray | None = None,
+    hinge_limits: np.ndarray | None = None,
 ) -> np.ndarray:
     """Newton joint coordinates of the humanoid from local joint rotations.
 
@@ -103,6 +146,8 @@ def local_rotations_to_joint_q(
             pelvis's world orientation.
         root_translation: (T, 3) world position of the pelvis joint, Z-up metres.
         hinge_axes: (24, 3) hinge order per body (default: the bundled humanoid's).
+        hinge_limits: optional (23, 3, 2) hinge limits (radians, hinge order; ``default_hinge_limits``):
+            each body's angles are then the Euler branch closer to them (:func:`select_hinge_branch`).
 
     Returns:
         (T, 76) float64 joint_q (layout in the module docstring; hinge angles in radians).
@@ -122,6 +167,8 @@ def local_rotations_to_joint_q(
     for order in {tuple(a) for a in axes[1:].tolist()}:
         sel = np.array([tuple(axes[j]) == order for j in range(1, JOINT_COUNT)])
         hinges[:, sel] = quat_to_euler(rotations[:, 1:][:, sel], order)
+    if hinge_limits is not None:
+        hinges = select_hinge_branch(hinges, hinge_limits)
     q[:, ROOT_COORD_COUNT:] = hinges.reshape(t, -1)
     return q
 

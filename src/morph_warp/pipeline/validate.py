@@ -114,7 +114,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.number("energy_clip_w", 0, low_open=True)
     c.integer("energy_grace_steps", 0)
     c.choice("gains", tuple(sorted(PD_GAIN_TABLES)))
-    for name in ("hard_negative", "random_start", "auto_reset"):
+    for name in ("hard_negative", "ground_resets", "random_start", "auto_reset"):
         c.boolean(name)
     c.integer("seed", 0)
     options = c.value("solver_options")

@@ -78,6 +78,10 @@ class EnvConfig:
     reference better: MPJPE after 0.83 s of zero residual actions 27 mm vs 51 mm (CPU, tests/test_env.py)"""
     hard_negative: bool = True
     """double a clip's sampling weight each time its imitation fails"""
+    ground_resets: bool = True
+    """a reference state start below the floor is raised until the lowest point of the humanoid's collision shapes is
+    at z = 0 (starts above the floor are left as they are: they fall). Generated clips sink: 36% of the shared clips'
+    frames are more than 1 cm under the floor, some 48 cm, and a start inside the floor is thrown out by the contacts"""
     random_start: bool = True
     """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
     auto_reset: bool = True
@@ -97,6 +101,38 @@ class EnvConfig:
     @property
     def term_weights(self) -> np.ndarray:
         return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy], np.float32)
+
+
+def clamped_joint_q(joint_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """(F, 76) float32 reference joint coordinates with the hinge angles clipped into their limits (radians).
+
+    The reset state and the PD targets' base come from these. Generated poses break the limits (a knee
+    bent sideways, an arm through the body: on the shared clips 54% of frames have a hinge more than
+    0.5 rad outside on either Euler branch); started there, the limit constraints fling the limbs.
+    """
+    q = np.array(joint_q, dtype=np.float32, copy=True)
+    q[:, 7:] = np.clip(q[:, 7:], np.asarray(lower, np.float32), np.asarray(upper, np.float32))
+    return q
+
+
+def start_lifts(reference: ReferenceClips, every_frame: bool = True, block: int = 4096) -> np.ndarray:
+    """(F,) float32 metres (>= 0) to raise the root of a reference state start at each frame so that the lowest
+    point of the humanoid's collision shapes is not below the floor.
+
+    Only the frames an episode can start at are computed: every frame, or (``every_frame`` False) the
+    first frame of each clip; the others are 0. Frames are posed in blocks of ``block`` to bound memory.
+    """
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+    from morph_warp.motion.surface import lowest_height
+
+    shapes = smpl_body_shapes()
+    frames = np.arange(reference.frame_count) if every_frame else np.asarray(reference.clip_start)
+    lift = np.zeros(reference.frame_count, np.float32)
+    for i in range(0, len(frames), block):
+        f = frames[i:i + block]
+        poses = np.concatenate([reference.body_pos[f], reference.body_rot[f]], -1)
+        lift[f] = np.maximum(0.0, -lowest_height(shapes, poses))
+    return lift
 
 
 class ImitationEnv:
@@ -139,8 +175,10 @@ class ImitationEnv:
             arr(reference.body_vel.reshape(-1, 3), wp.vec3),
             arr(reference.body_angvel.reshape(-1, 3), wp.vec3),
         )
-        self.ref_q = arr(reference.joint_q.reshape(-1), wp.float32)
+        self.ref_q = arr(clamped_joint_q(reference.joint_q, lay.hinge_lower, lay.hinge_upper).reshape(-1), wp.float32)
         self.ref_qd = arr(reference.joint_qd.reshape(-1), wp.float32)
+        self.ref_lift = arr(start_lifts(reference, cfg.random_start) if cfg.ground_resets
+                            else np.zeros(reference.frame_count, np.float32), wp.float32)
         self.clip_start = arr(reference.clip_start, wp.int32)
         self.clip_length = arr(reference.clip_length, wp.int32)
         self._weights = wp.ones(c, dtype=wp.float32, device=d)
@@ -220,7 +258,7 @@ class ImitationEnv:
             sampling.sample_clips(need, self._weights, self._cdf, self.clip_start, self.clip_length, self._seed,
                                   self._world_clip, self._frame, self._clip_last, self.config.random_start, device=d)
         wp.launch(env_ops.reset_worlds_kernel, dim=self.world_count,
-                  inputs=[need, self._frame, self.ref_q, self.ref_qd, self._root_com, lay.joint_coord_count, lay.joint_dof_count],
+                  inputs=[need, self._frame, self.ref_q, self.ref_qd, self.ref_lift, self._root_com, lay.joint_coord_count, lay.joint_dof_count],
                   outputs=[w.state_0.joint_q, w.state_0.joint_qd, w.control.joint_target_q, self._world_mask,
                            self._articulation_mask], device=d)
         w.solver.reset(w.state_0, world_mask=self._world_mask, flags=0)

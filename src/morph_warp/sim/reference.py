@@ -13,7 +13,7 @@ from morph_warp.motion import quat
 from morph_warp.motion.kinematics import forward_kinematics, inverse_kinematics
 from morph_warp.motion.motion import Motion
 from morph_warp.motion.resample import resample
-from morph_warp.motion.joint_coords import local_rotations_to_joint_q
+from morph_warp.motion.joint_coords import default_hinge_limits, local_rotations_to_joint_q, wrap_angle
 
 
 @dataclass
@@ -64,6 +64,17 @@ def _angular_velocity(rot: np.ndarray, fps: float) -> np.ndarray:
     return quat.to_axis_angle(quat.multiply(nxt, quat.conjugate(prv))) * fps / steps
 
 
+def _angle_rate(angles: np.ndarray, fps: float) -> np.ndarray:
+    """Rates (T, K) of angles (T, K) by central differences of the wrapped steps (a crossing of +-pi is not a jump)."""
+    if angles.shape[0] < 2:
+        return np.zeros_like(angles)
+    step = wrap_angle(np.diff(angles, axis=0))  # (T-1, K) from frame t to t+1
+    rate = np.empty_like(angles)
+    rate[0], rate[-1] = step[0], step[-1]
+    rate[1:-1] = 0.5 * (step[:-1] + step[1:])
+    return rate * fps
+
+
 def _derivative(x: np.ndarray, fps: float) -> np.ndarray:
     return np.gradient(x, axis=0) * fps if x.shape[0] > 1 else np.zeros_like(x)
 
@@ -77,11 +88,12 @@ def prepare_clip(motion: Motion, fps: float) -> dict:
     else:
         rotations, root = m.rotations.astype(np.float64), m.root_translation.astype(np.float64)
     g, p = forward_kinematics(rotations, root, m.skeleton)
-    # unwrap hinge angles over time so finite differences give rates, not 2 pi jumps
-    jq = local_rotations_to_joint_q(rotations, root)
-    jq[:, 7:] = np.unwrap(jq[:, 7:], axis=0)
+    # hinge angles in [-pi, pi), on the Euler branch that fits the joint limits: the reset state and the PD
+    # targets come from them, and angles far outside the limits (unwrapped ones reached 20 rad) make the
+    # limit constraints throw the limbs about
+    jq = local_rotations_to_joint_q(rotations, root, hinge_limits=default_hinge_limits())
     omega = _angular_velocity(g, fps)
-    jqd = np.concatenate([_derivative(p[:, 0], fps), omega[:, 0], _derivative(jq[:, 7:], fps)], -1)
+    jqd = np.concatenate([_derivative(p[:, 0], fps), omega[:, 0], _angle_rate(jq[:, 7:], fps)], -1)
     return dict(body_pos=p, body_rot=g, body_vel=_derivative(p, fps), body_angvel=omega, joint_q=jq, joint_qd=jqd)
 
 
