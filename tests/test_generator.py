@@ -25,13 +25,7 @@ TINY_MODEL_FLAGS = ["--model.width", "32", "--model.layers", "1", "--model.heads
                     "--model.text-buckets", "64", "--model.diffusion-steps", "20", "--model.sample-steps", "5"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    """Tiny networks on a shared 2-core machine: a second intra-op thread only adds waiting."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _run(*argv) -> tuple[int, str, str]:

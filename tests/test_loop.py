@@ -10,7 +10,6 @@ import textwrap
 
 import numpy as np
 import pytest
-import torch
 
 from morph_warp.cli.main import main
 
@@ -25,13 +24,7 @@ ROUND_FILES = ("conditions.txt", "samples.npz", "refiner/checkpoint.pt", "refine
                "heldout_before.json", "generator.pt", "heldout_after.npz", "heldout_after.json", "round.json")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    """Tiny networks on a shared 2-core machine: a second intra-op thread only adds waiting."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _run(*argv) -> tuple[int, str, str]:
