@@ -78,3 +78,21 @@ def test_ik_residual_on_real_mdm_clips_is_bounded(shared_data):
         # rigid SMPL skeleton cannot reach every joint; the measured means are 38-55 mm
         assert res_mm.mean() < 70.0
         assert res_mm.max() < 200.0
+
+
+@pytest.mark.parametrize("category", ["walk", "wave", "kick", "dance"])
+def test_ik_of_a_motion_inside_the_limits_stays_inside_them(category):
+    """Hips and shoulders take the twist that makes knees and elbows bend about their flexion hinge: IK of
+    joint positions made from in-limit rotations gives hinge angles within the limits again (a shortest-arc
+    hip gave a wave up to 1.1 rad outside, at the elbows and hips), with the joints reproduced."""
+    from morph_warp.motion import joint_coords as jc
+    from morph_warp.motion.procedural.compose import build_clip, sample_spec
+
+    clip = build_clip(sample_spec(np.random.default_rng([2, 0]), category, 6.0, 30.0), name=category)
+    limits = jc.default_hinge_limits()
+    truth = jc.local_rotations_to_joint_q(clip.rotations, clip.root_translation, hinge_limits=limits)[:, 7:].reshape(-1, 23, 3)
+    assert np.maximum(limits[..., 0] - truth, truth - limits[..., 1]).max() <= 1e-6
+    ik = inverse_kinematics(clip.joints)
+    q = jc.local_rotations_to_joint_q(ik.rotations, ik.root_translation, hinge_limits=limits)[:, 7:].reshape(-1, 23, 3)
+    assert np.maximum(limits[..., 0] - q, q - limits[..., 1]).max() < 0.1
+    assert ik.residual_m.max() < 1e-4

@@ -79,12 +79,59 @@ def _kabsch(rest: np.ndarray, observed: np.ndarray) -> np.ndarray:
     return quat.from_matrix(r)
 
 
+# (limb root, middle joint, end, flexion axis of the middle joint in its rest frame): the limb root's twist
+# about its bone is chosen so that the middle joint bends about that axis, positively (SMPL indices; the
+# knees flex about +x, range [-0.1, 2.7]; the left elbow about -z, the right about +z, in joint_limits)
+_LIMB_CHAINS = ((1, 4, 7, (1.0, 0.0, 0.0)), (2, 5, 8, (1.0, 0.0, 0.0)),
+                (16, 18, 20, (0.0, 0.0, -1.0)), (17, 19, 21, (0.0, 0.0, 1.0)))
+# the twist is kept within the limb root's range about the hinge nearest its bone (hips: z, +-1 rad;
+# shoulders: x, +-1.5 rad): beyond it the hip would break its own limit to spare the knee
+_TWIST_LIMIT_RAD = {1: 1.0, 2: 1.0, 16: 1.5, 17: 1.5}
+# bends under this angle leave the twist as it was in the frame before (the bend plane is ill-defined)
+_POLE_MIN_BEND_RAD = np.radians(15.0)
+
+
+def _pole_twist(g_root: np.ndarray, bone: np.ndarray, next_bone: np.ndarray, flex_axis: np.ndarray,
+                max_twist: float = np.pi) -> np.ndarray:
+    """Limb-root global rotations (T, 4) twisted about their bone so that the middle joint bends about ``flex_axis``.
+
+    Args:
+        g_root: (T, 4) global rotations of the limb root (its bone already aimed at the middle joint).
+        bone, next_bone: (T, 3) world vectors root -> middle and middle -> end.
+        flex_axis: (3,) the middle joint's flexion axis in its rest frame (= the limb root's frame).
+
+    The twist aligns the flexion axis, carried by ``g_root``, with the bend normal bone x next_bone.
+    Frames bent less than ``_POLE_MIN_BEND_RAD`` keep the previous frame's twist (0 before the first bend);
+    the twist is clipped to +-``max_twist`` radians.
+    """
+    u = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-9)
+    v = next_bone / np.maximum(np.linalg.norm(next_bone, axis=-1, keepdims=True), 1e-9)
+    n = np.cross(u, v)
+    sin_bend = np.linalg.norm(n, axis=-1)
+    n_hat = n / np.maximum(sin_bend, 1e-9)[:, None]
+    w = quat.rotate(g_root, np.broadcast_to(flex_axis, g_root.shape[:-1] + (3,)))
+    w_perp = w - np.sum(w * u, -1, keepdims=True) * u
+    phi = np.arctan2(np.sum(u * np.cross(w_perp, n_hat), -1), np.sum(w_perp * n_hat, -1))
+    bent = (np.arcsin(np.clip(sin_bend, 0.0, 1.0)) >= _POLE_MIN_BEND_RAD) & (np.sum(u * v, -1) < np.cos(_POLE_MIN_BEND_RAD))
+    # the twist is relative to the untwisted aim; carry it through weakly bent frames
+    twist = np.empty_like(phi)
+    last = 0.0
+    for t in range(phi.shape[0]):
+        if bent[t]:
+            last = float(np.clip(phi[t], -max_twist, max_twist))
+        twist[t] = last
+    return quat.normalize(quat.multiply(quat.from_axis_angle(u * twist[:, None]), g_root))
+
+
 def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None, fit_root: bool = True) -> IKResult:
     """Local rotations of ``skeleton`` that best reproduce the given joint positions.
 
     Each joint's global rotation aligns its rest bones to the observed bones: a shortest-arc turn from
     the parent's orientation for a joint with one child, a Kabsch fit for a joint with several
-    (pelvis, spine3), and the parent's orientation for a leaf. Joints beyond J (the hands when J = 22)
+    (pelvis, spine3), and the parent's orientation for a leaf. The bone of a hip or a shoulder leaves
+    its twist free; it is chosen so that the knee or elbow bends about its flexion hinge (the plane
+    of hip-knee-ankle, shoulder-elbow-wrist), as a body does: a shortest-arc hip bends a knee
+    sideways whenever the leg is turned out. Joints beyond J (the hands when J = 22)
     follow their parents. All joints reproduce the input exactly when its bone lengths equal the
     skeleton's. Generated data drift from them; then, with ``fit_root``, the root translation is the
     one that minimises the mean squared joint error per frame (so a pelvis placed too low by the
@@ -115,6 +162,11 @@ def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None, fit
             current = quat.rotate(parent_rot, np.broadcast_to(sk.offsets[c], (t_count, 3)))
             turn = quat.between(current, joints[:, c] - joints[:, j])
             g[:, j] = quat.multiply(turn, parent_rot)
+            chain = next((ch for ch in _LIMB_CHAINS if ch[0] == j and ch[2] < j_count), None)
+            if chain is not None and sk.joint_count == 24:
+                _, mid, end, axis = chain
+                g[:, j] = _pole_twist(g[:, j], joints[:, mid] - joints[:, j], joints[:, end] - joints[:, mid],
+                                      np.asarray(axis), _TWIST_LIMIT_RAD[j])
         else:
             g[:, j] = _kabsch(sk.offsets[kids], joints[:, kids] - joints[:, j : j + 1])
     local = np.empty_like(g)
