@@ -147,3 +147,14 @@ def test_reset_states_and_targets_respect_the_joint_limits(env):
     assert ((q >= lay.hinge_lower - 1e-6) & (q <= lay.hinge_upper + 1e-6)).all()
     raw = env.reference.joint_q[:, 7:]
     assert ((raw < lay.hinge_lower - 0.05) | (raw > lay.hinge_upper + 0.05)).any(), "the sample clip needs the clamp"
+
+
+def test_reset_hinge_rates_are_clipped(env):
+    lay = env.layout
+    qd = env.ref_qd.numpy().reshape(env.reference.frame_count, -1)
+    limit = env.config.reset_max_hinge_rate
+    assert np.abs(qd[:, lay.hinge_dof_start:]).max() <= limit + 1e-5
+    raw = env.reference.joint_qd
+    np.testing.assert_array_equal(qd[:, :lay.hinge_dof_start], raw[:, :lay.hinge_dof_start].astype(np.float32))
+    inside = np.abs(raw[:, lay.hinge_dof_start:]) < limit
+    np.testing.assert_array_equal(qd[:, lay.hinge_dof_start:][inside], raw[:, lay.hinge_dof_start:][inside].astype(np.float32))

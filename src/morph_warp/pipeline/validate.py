@@ -107,6 +107,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.number("max_mpjpe_m", 0, low_open=True)
     c.number("max_body_speed", 0, low_open=True)
     c.number("max_body_angvel", 0, low_open=True)
+    c.number("reset_max_hinge_rate", 0, low_open=True)
     for name in ("k_rot", "k_pos", "k_vel", "k_angvel"):
         c.number(name, 0)
     for name in ("w_rot", "w_pos", "w_vel", "w_angvel", "w_energy"):

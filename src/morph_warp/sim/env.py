@@ -82,6 +82,10 @@ class EnvConfig:
     """a reference state start below the floor is raised until the lowest point of the humanoid's collision shapes is
     at z = 0 (starts above the floor are left as they are: they fall). Generated clips sink: 36% of the shared clips'
     frames are more than 1 cm under the floor, some 48 cm, and a start inside the floor is thrown out by the contacts"""
+    reset_max_hinge_rate: float = 30.0
+    """reference hinge rates are clipped to +-this (rad/s) in reset states: Euler-angle rates spike where a pose passes
+    near a singularity or between angle branches (10% of the shared clips' frames have a hinge above 20 rad/s, up to
+    88 rad/s, while their bodies turn at most 47 rad/s); fast human joints reach 20-30 rad/s"""
     random_start: bool = True
     """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
     auto_reset: bool = True
@@ -176,7 +180,9 @@ class ImitationEnv:
             arr(reference.body_angvel.reshape(-1, 3), wp.vec3),
         )
         self.ref_q = arr(clamped_joint_q(reference.joint_q, lay.hinge_lower, lay.hinge_upper).reshape(-1), wp.float32)
-        self.ref_qd = arr(reference.joint_qd.reshape(-1), wp.float32)
+        ref_qd = np.array(reference.joint_qd, dtype=np.float32, copy=True)
+        ref_qd[:, lay.hinge_dof_start:] = np.clip(ref_qd[:, lay.hinge_dof_start:], -cfg.reset_max_hinge_rate, cfg.reset_max_hinge_rate)
+        self.ref_qd = arr(ref_qd.reshape(-1), wp.float32)
         self.ref_lift = arr(start_lifts(reference, cfg.random_start) if cfg.ground_resets
                             else np.zeros(reference.frame_count, np.float32), wp.float32)
         self.clip_start = arr(reference.clip_start, wp.int32)
