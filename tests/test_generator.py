@@ -2,16 +2,14 @@
 pretraining, fine-tuning, save/load), procedural prompts, the external adapters (a real command run
 through the template, a directory of outputs) and ``morph-warp generator``."""
 
-import contextlib
-import io
 import sys
 import textwrap
 
 import numpy as np
 import pytest
+from _cli import run_cli
 import torch
 
-from morph_warp.cli.main import main
 from morph_warp.errors import InputError
 from morph_warp.generator.builtin import BuiltinGenerator
 from morph_warp.generator.features import FEATURE_DIM, canonical, decode, encode, heading
@@ -28,11 +26,7 @@ TINY_MODEL_FLAGS = ["--model.width", "32", "--model.layers", "1", "--model.heads
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def _run(*argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(argv))
-    return code, out.getvalue(), err.getvalue()
+_run = run_cli
 
 
 @pytest.fixture(scope="module")

@@ -2,16 +2,14 @@
 every round, rounds chained through their weights, resume), an external generator through command
 templates, and bad settings."""
 
-import contextlib
-import io
 import json
 import sys
 import textwrap
 
 import numpy as np
 import pytest
+from _cli import run_cli
 
-from morph_warp.cli.main import main
 
 TINY_REFINER = ["--worlds", "4", "--ppo.steps-per-env", "8", "--ppo.minibatches", "2", "--ppo.epochs", "2",
                 "--ppo.actor-hidden", "64", "64", "--ppo.critic-hidden", "64", "64",
@@ -27,11 +25,7 @@ ROUND_FILES = ("conditions.txt", "samples.npz", "refiner/checkpoint.pt", "refine
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def _run(*argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(argv))
-    return code, out.getvalue(), err.getvalue()
+_run = run_cli
 
 
 def _loop_args(out, *extra):
