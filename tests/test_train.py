@@ -61,7 +61,7 @@ def first_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("train")
     start = time.perf_counter()
     code, text = _train("--motions", SAMPLE, "--out", str(root / "run"), "--iterations", "2",
-                        "--rerun", str(root / "rollout.rrd"), "--seed", "3", *TINY)
+                        "--rerun", str(root / "rollout.rrd"), "--seed", "3", "--eval-every", "2", *TINY)
     assert code == 0, text
     return {"dir": root / "run", "rrd": root / "rollout.rrd", "stdout": text, "seconds": time.perf_counter() - start}
 
@@ -86,6 +86,26 @@ def test_run_writes_checkpoint_history_curves_metrics(first_run):
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     names = sorted(p.name for p in d.iterdir())
     assert names == ["checkpoint.prev.pt", "checkpoint.pt", "curves.png", "history.jsonl", "metrics.json"]
+
+
+def test_evaluation_every_k_iterations_matches_evaluating_the_checkpoint(first_run):
+    from morph_warp.pipeline.evaluate import evaluate_clips
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.train import load_motions
+    from morph_warp.sim.reference import build_reference
+
+    d = first_run["dir"]
+    history = _history(d)
+    assert "eval/completed" not in history[0] and 0.0 <= history[1]["eval/completed"] <= 1.0
+    assert "eval at iteration 2:" in first_run["stdout"]
+    last = json.loads((d / "metrics.json").read_text())["last_eval"]
+    policy = load_policy(d / "checkpoint.pt")  # the networks of iteration 2, evaluated afresh
+    reference = build_reference(load_motions([SAMPLE]), policy.env_config.control_hz)
+    again = evaluate_clips(reference, policy)
+    assert again["eval/clips"] == last["eval/clips"] == reference.clip_count
+    assert again["eval/completed"] == last["eval/completed"] == history[1]["eval/completed"]
+    assert again["eval/mpjpe_mm"] == pytest.approx(last["eval/mpjpe_mm"], rel=1e-6)
+    assert sorted(last["eval/per_clip"]) == sorted(reference.names) and again["eval/mpjpe_mm"] > 0
 
 
 def test_checkpoint_loads_with_weights_only_and_holds_everything(first_run):

@@ -11,8 +11,9 @@ Outputs in ``out``: ``checkpoint.pt`` (every ``checkpoint_every`` iterations, on
 and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
 :mod:`morph_warp.pipeline.checkpoint`), ``history.jsonl`` (one JSON object per iteration, the
 runner's statistics plus ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
-hard-negative weights and ``elapsed_s``; continued on resume), and at the end ``curves.png`` and
-``metrics.json``. With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
+hard-negative weights and ``elapsed_s``, and every ``eval_every`` iterations the ``eval/*`` keys of
+:func:`morph_warp.pipeline.evaluate.evaluate_clips`; continued on resume), and at the end ``curves.png`` and
+``metrics.json`` (with the last evaluation's per-clip results in ``last_eval``). With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
 
 Under ``torchrun`` (WORLD_SIZE > 1) every process runs its own worlds and the ranks train one policy
 together (:mod:`morph_warp.pipeline.distributed`); rank 0 alone writes the outputs and prints, the
@@ -73,6 +74,9 @@ class TrainConfig:
     """frame rate of the input, overriding the file's own (HumanML3D/MDM files carry none: 20 is assumed)"""
     max_tilt_deg: float = 10.0
     """preprocessing (paper's Alg. 1): a clip whose first frame leans more than this is rotated upright (degrees)"""
+    eval_every: int = 50
+    """every this many iterations, simulate every training clip from its first frame with the mean action (as refine
+    does) and log eval/completed (share of clips imitated to the end) and eval/mpjpe_mm; 0: never"""
     tf32: bool = True
     """TensorFloat-32 matrix products in the PPO update and the policy on CUDA (10-bit mantissa inputs, float32
     accumulation; no effect on CPU)"""
@@ -139,6 +143,8 @@ def _check(cfg: TrainConfig) -> None:
             raise InputError("--" + name.replace("_", "-"), f"must be >= 1, got {getattr(cfg, name)}")
     if cfg.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {cfg.seed}")
+    if cfg.eval_every < 0:
+        raise InputError("--eval-every", f"must be >= 0, got {cfg.eval_every}")
     if not cfg.w_prior >= 0:
         raise InputError("--w-prior", f"must be >= 0, got {cfg.w_prior}")
     if cfg.env.world_count < 1:
@@ -268,6 +274,19 @@ def _quiet(*_args, **_kwargs) -> None:
     """The log of ranks other than 0."""
 
 
+def _evaluate(reference, runner, env_cfg, cfg) -> dict:
+    """``pipeline.evaluate.evaluate_clips`` of the runner's current networks (mean actions)."""
+    import torch
+
+    from morph_warp.pipeline.evaluate import evaluate_clips
+    from morph_warp.pipeline.policy import Policy
+
+    policy = Policy(actor_critic=runner.actor_critic, normalizer=runner.normalizer, env_config=env_cfg, config={},
+                    path=None, iteration=runner.iteration, env_steps=runner.env_steps, device=torch.device(runner.device))
+    with torch.no_grad():
+        return evaluate_clips(reference, policy, device=cfg.device, batch=max(1, min(reference.clip_count, 4096)), seed=cfg.seed)
+
+
 def _mean_last(history: list[dict], key: str, n: int = 10) -> float | None:
     vals = [r[key] for r in history[-n:] if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
     return sum(vals) / len(vals) if vals else None
@@ -395,6 +414,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
         }
 
     ckpt_path = out / "checkpoint.pt"
+    last_eval = None
     saved_at = start_iteration if checkpoint else None
     started = time.perf_counter()
     deadline = None if cfg.minutes is None else started + 60.0 * cfg.minutes
@@ -414,6 +434,11 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             stats["weight_min"], stats["weight_max"] = float(w.min()), float(w.max())
             stats["weight_spread"] = stats["weight_max"] / stats["weight_min"]
             stats["elapsed_s"] = time.perf_counter() - started
+            if main and cfg.eval_every and runner.iteration % cfg.eval_every == 0:
+                last_eval = _evaluate(reference, runner, env_cfg, cfg)
+                stats.update({k: v for k, v in last_eval.items() if k != "eval/per_clip"})
+                log(f"eval at iteration {runner.iteration}: {last_eval['eval/completed']:.0%} of {last_eval['eval/clips']} clips "
+                    f"imitated to the end, MPJPE {last_eval['eval/mpjpe_mm']:.1f} mm")
             row = _json_safe(stats)
             if main:
                 history.append(row)
@@ -452,6 +477,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
         "mean_last_10": {k: _mean_last(history, k) for k in
                          ("success_rate", "mpjpe_mm", "reward/total", "episode_length", "steps_per_s", "approx_kl", "clip_fraction")},
         "hard_negative_weights": {"min": float(weights.min()), "max": float(weights.max()), "mean": float(np.mean(weights))},
+        "last_eval": last_eval,
         "checkpoint": str(ckpt_path),
     }
     if ctx.active:

@@ -160,6 +160,7 @@ def validate_train_config(cfg) -> None:
     c.number("minutes", 0, low_open=True, optional=True)
     c.boolean("resume")
     c.integer("seed", 0)
+    c.integer("eval_every", 0)
     for name in ("checkpoint_every", "rerun_worlds", "rerun_steps"):
         c.integer(name, 1)
     c.number("w_prior", 0)
