@@ -96,3 +96,20 @@ def test_ik_of_a_motion_inside_the_limits_stays_inside_them(category):
     q = jc.local_rotations_to_joint_q(ik.rotations, ik.root_translation, hinge_limits=limits)[:, 7:].reshape(-1, 23, 3)
     assert np.maximum(limits[..., 0] - q, q - limits[..., 1]).max() < 0.1
     assert ik.residual_m.max() < 1e-4
+
+
+def test_pole_twist_keeps_the_last_bent_frames_twist_through_straight_frames():
+    from morph_warp.motion.kinematics import _pole_twist
+
+    # thigh straight down; the shin bends forward (towards -y) in frames 2-3, and is straight in 0-1 and 4-5
+    t = 6
+    g = quat.identity((t,))
+    bone = np.tile([0.0, 0.0, -0.4], (t, 1))
+    shin = np.tile([0.0, 0.0, -0.4], (t, 1))
+    shin[2:4] = [0.0, -0.3, -0.25]  # bent about -x: the knee's +x flexion needs the hip turned by pi
+    out = _pole_twist(g, bone, shin, np.array([1.0, 0.0, 0.0]), max_twist=np.pi)
+    angle = quat.angle_between(out, g)
+    np.testing.assert_allclose(angle[:2], 0.0, atol=1e-9)  # no bend yet: untwisted
+    np.testing.assert_allclose(angle[2:], np.pi, atol=1e-6)  # bent, then carried through the straight frames
+    capped = _pole_twist(g, bone, shin, np.array([1.0, 0.0, 0.0]), max_twist=1.0)
+    np.testing.assert_allclose(quat.angle_between(capped, g)[2:], 1.0, atol=1e-6)

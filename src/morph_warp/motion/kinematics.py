@@ -113,13 +113,9 @@ def _pole_twist(g_root: np.ndarray, bone: np.ndarray, next_bone: np.ndarray, fle
     w_perp = w - np.sum(w * u, -1, keepdims=True) * u
     phi = np.arctan2(np.sum(u * np.cross(w_perp, n_hat), -1), np.sum(w_perp * n_hat, -1))
     bent = (np.arcsin(np.clip(sin_bend, 0.0, 1.0)) >= _POLE_MIN_BEND_RAD) & (np.sum(u * v, -1) < np.cos(_POLE_MIN_BEND_RAD))
-    # the twist is relative to the untwisted aim; carry it through weakly bent frames
-    twist = np.empty_like(phi)
-    last = 0.0
-    for t in range(phi.shape[0]):
-        if bent[t]:
-            last = float(np.clip(phi[t], -max_twist, max_twist))
-        twist[t] = last
+    # the twist is relative to the untwisted aim; weakly bent frames take the last bent frame's (0 before any)
+    last_bent = np.maximum.accumulate(np.where(bent, np.arange(phi.shape[0]), -1))
+    twist = np.where(last_bent >= 0, np.clip(phi, -max_twist, max_twist)[np.maximum(last_bent, 0)], 0.0)
     return quat.normalize(quat.multiply(quat.from_axis_angle(u * twist[:, None]), g_root))
 
 
