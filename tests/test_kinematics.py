@@ -113,3 +113,10 @@ def test_pole_twist_keeps_the_last_bent_frames_twist_through_straight_frames():
     np.testing.assert_allclose(angle[2:], np.pi, atol=1e-6)  # bent, then carried through the straight frames
     capped = _pole_twist(g, bone, shin, np.array([1.0, 0.0, 0.0]), max_twist=1.0)
     np.testing.assert_allclose(quat.angle_between(capped, g)[2:], 1.0, atol=1e-6)
+
+
+def test_quat_cross_matches_numpy_with_broadcasting():
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(7, 1, 3)), rng.normal(size=(5, 3))
+    np.testing.assert_allclose(quat.cross(a, b), np.cross(a, b), atol=1e-12)
+    np.testing.assert_allclose(quat.cross(a[0, 0], b), np.cross(a[0, 0], b), atol=1e-12)

@@ -106,12 +106,12 @@ def _pole_twist(g_root: np.ndarray, bone: np.ndarray, next_bone: np.ndarray, fle
     """
     u = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-9)
     v = next_bone / np.maximum(np.linalg.norm(next_bone, axis=-1, keepdims=True), 1e-9)
-    n = np.cross(u, v)
+    n = quat.cross(u, v)
     sin_bend = np.linalg.norm(n, axis=-1)
     n_hat = n / np.maximum(sin_bend, 1e-9)[:, None]
     w = quat.rotate(g_root, np.broadcast_to(flex_axis, g_root.shape[:-1] + (3,)))
     w_perp = w - np.sum(w * u, -1, keepdims=True) * u
-    phi = np.arctan2(np.sum(u * np.cross(w_perp, n_hat), -1), np.sum(w_perp * n_hat, -1))
+    phi = np.arctan2(np.sum(u * quat.cross(w_perp, n_hat), -1), np.sum(w_perp * n_hat, -1))
     bent = (np.arcsin(np.clip(sin_bend, 0.0, 1.0)) >= _POLE_MIN_BEND_RAD) & (np.sum(u * v, -1) < np.cos(_POLE_MIN_BEND_RAD))
     # the twist is relative to the untwisted aim; weakly bent frames take the last bent frame's (0 before any)
     last_bent = np.maximum.accumulate(np.where(bent, np.arange(phi.shape[0]), -1))

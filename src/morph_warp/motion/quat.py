@@ -37,8 +37,8 @@ def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b (apply b first, then a), (..., 4)."""
     a = np.asarray(a)
     b = np.asarray(b)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bx + ax * bw + ay * bz - az * by,
@@ -50,14 +50,24 @@ def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of (..., 3) vectors (broadcasting), as ``np.cross`` but without its per-call axis handling,
+    which dominated FK and IK on clip-sized arrays."""
+    a = np.asarray(a)
+    b = np.asarray(b)
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+
+
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors v (..., 3) by unit quaternions q (..., 4) -> (..., 3)."""
     q = np.asarray(q)
     v = np.asarray(v)
     u = q[..., :3]
     w = q[..., 3:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def from_axis_angle(axis_angle: np.ndarray) -> np.ndarray:
@@ -141,13 +151,13 @@ def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     u = u / np.maximum(nu, _EPS)
     v = v / np.maximum(nv, _EPS)
     d = np.sum(u * v, axis=-1, keepdims=True)
-    c = np.cross(u, v)
+    c = cross(u, v)
     q = np.concatenate([c, 1.0 + d], axis=-1)
     # antiparallel: any axis perpendicular to u
     anti = (1.0 + d) < 1e-7
     if np.any(anti):
         ref = np.where(np.abs(u[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
-        perp = np.cross(u, ref)
+        perp = cross(u, ref)
         perp = perp / np.maximum(np.linalg.norm(perp, axis=-1, keepdims=True), _EPS)
         q = np.where(anti, np.concatenate([perp, np.zeros_like(d)], axis=-1), q)
     q = normalize(q)
