@@ -15,6 +15,14 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory) -> Path:
+    """``checkpoint.pt`` of the tiny training run of ``tests/_tiny.py``, trained once per session; tests only read it."""
+    from _tiny import train_tiny_checkpoint
+
+    return train_tiny_checkpoint(tmp_path_factory.mktemp("tiny") / "train")
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """One torch intra-op thread for a module of tiny networks: on the shared 2-core CI machine a second

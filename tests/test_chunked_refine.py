@@ -22,7 +22,7 @@ import torch
 import pytest
 
 from morph_warp.cli.main import main
-from test_refine import SAMPLE, TINY_TRAIN, standing_motion
+from test_refine import SAMPLE, standing_motion
 
 
 def _run(*argv) -> tuple[int, str]:
@@ -39,13 +39,10 @@ def wave_clip(seconds: float = 12.0):
 
 
 @pytest.fixture(scope="module")
-def policy(tmp_path_factory):
+def policy(tiny_checkpoint):
     from morph_warp.pipeline.policy import load_policy
 
-    root = tmp_path_factory.mktemp("chunks")
-    code, text = _run("train", "--motions", SAMPLE, "--out", str(root / "train"), "--iterations", "1", *TINY_TRAIN)
-    assert code == 0, text
-    policy = load_policy(root / "train" / "checkpoint.pt")
+    policy = load_policy(tiny_checkpoint)
     # zero residual actions (PD onto the reference): a policy whose behaviour does not hang on what one
     # training iteration happened to learn. It holds this wave clip whole for 12 s, but a chunk started at 6 s
     # falls after 2 s (open-loop PD is marginal), so the chunked-vs-whole test uses the first 7 s

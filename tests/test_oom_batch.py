@@ -107,18 +107,15 @@ def test_batch_stops_at_one_world_and_other_errors_pass_through():
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tiny_checkpoint):
     """A tiny checkpoint (1 training iteration) and 5 short clips: 3 standing, 2 of the MDM sample's start."""
-    from morph_warp.cli.main import main
     from morph_warp.motion.formats import read_motions
     from morph_warp.pipeline.policy import load_policy
-    from test_refine import SAMPLE, TINY_TRAIN, standing_motion
+    from test_refine import SAMPLE, standing_motion
 
-    root = tmp_path_factory.mktemp("oom")
-    assert main(["train", "--motions", SAMPLE, "--out", str(root / "train"), "--iterations", "1", *TINY_TRAIN]) == 0
     run = read_motions(SAMPLE)[0]
     clips = [standing_motion(12, name=f"stand_{k}") for k in range(3)] + [run.frames(0, 14), run.frames(20, 30)]
-    return load_policy(root / "train" / "checkpoint.pt"), clips
+    return load_policy(tiny_checkpoint), clips
 
 
 def test_refine_simulation_after_oom_equals_the_smaller_batch(tiny):

@@ -13,13 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from morph_warp.assets import asset_path
 from morph_warp.cli.main import main
 
-SAMPLE = str(asset_path("samples/run_in_circle_results.npy"))
-TINY_TRAIN = ["--worlds", "4", "--ppo.steps-per-env", "8", "--ppo.minibatches", "2", "--ppo.epochs", "2",
-              "--ppo.actor-hidden", "64", "64", "--ppo.critic-hidden", "64", "64",
-              "--vae.epochs", "1", "--vae.min-steps", "0", "--vae.hidden", "32", "--vae.latent-dim", "8"]
+from _tiny import SAMPLE
 
 
 def _run(*argv) -> tuple[int, str]:
@@ -44,17 +40,15 @@ def standing_motion(frames: int, fps: float = 20.0, name: str = "stand"):
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory):
+def files(tmp_path_factory, tiny_checkpoint):
     """The tiny checkpoint (train, 1 iteration of 4 worlds) and the input files."""
     from morph_warp.motion.formats import write_motions
 
     root = tmp_path_factory.mktemp("refine")
-    code, text = _run("train", "--motions", SAMPLE, "--out", str(root / "train"), "--iterations", "1", *TINY_TRAIN)
-    assert code == 0, text
     write_motions(root / "stand.npz", [standing_motion(40)])
     write_motions(root / "short.npz", [standing_motion(8, name="short_a"), standing_motion(8, name="short_b"),
                                         standing_motion(8, name="short_c")])
-    return {"root": root, "checkpoint": str(root / "train" / "checkpoint.pt"), "stand": str(root / "stand.npz"),
+    return {"root": root, "checkpoint": str(tiny_checkpoint), "stand": str(root / "stand.npz"),
             "short": str(root / "short.npz")}
 
 

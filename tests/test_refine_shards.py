@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from morph_warp.cli.main import main
-from test_refine import SAMPLE, TINY_TRAIN, standing_motion
+from test_refine import SAMPLE, standing_motion
 
 
 def _run(*argv) -> tuple[int, str]:
@@ -52,16 +52,14 @@ def _assert_same_file(a, b):
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, tiny_checkpoint):
     """Tiny checkpoint; an unsharded refine and a 2-shard refine (shard 1 via torchrun's env vars) merged."""
     from morph_warp.motion.formats import write_motions
 
     root = tmp_path_factory.mktemp("shards")
-    code, text = _run("train", "--motions", SAMPLE, "--out", str(root / "train"), "--iterations", "1", *TINY_TRAIN)
-    assert code == 0, text
     write_motions(root / "stand.npz", [standing_motion(40)])
     write_motions(root / "short.npz", [standing_motion(8, name=f"short_{c}") for c in "abc"])
-    ckpt = str(root / "train" / "checkpoint.pt")
+    ckpt = str(tiny_checkpoint)
     inputs = [str(root / "stand.npz"), SAMPLE, str(root / "short.npz")]
     common = ["--checkpoint", ckpt, "--batch", "2"]
     code, text = _run("refine", *inputs, str(root / "full.npz"), *common)

@@ -11,8 +11,10 @@ import numpy as np
 
 def clip_mpjpe_m(sim) -> float:
     """Mean over the simulated frames of the mean body-origin distance to the reference (metres)."""
+    from morph_warp.kernels.mpjpe import mpjpe_per_frame_numpy
+
     frames = sim.body_q.shape[0]
-    return float(np.linalg.norm(sim.body_q[:, :, :3] - sim.reference_pos[:frames], axis=-1).mean())
+    return float(mpjpe_per_frame_numpy(sim.body_q[:, :, :3], sim.reference_pos[:frames]).mean())
 
 
 def evaluate_clips(reference, policy, device="cpu", batch: int = 256, seed: int = 0) -> dict:

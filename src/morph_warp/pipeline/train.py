@@ -283,8 +283,7 @@ def _evaluate(reference, runner, env_cfg, cfg) -> dict:
 
     policy = Policy(actor_critic=runner.actor_critic, normalizer=runner.normalizer, env_config=env_cfg, config={},
                     path=None, iteration=runner.iteration, env_steps=runner.env_steps, device=torch.device(runner.device))
-    with torch.no_grad():
-        return evaluate_clips(reference, policy, device=cfg.device, batch=max(1, min(reference.clip_count, 4096)), seed=cfg.seed)
+    return evaluate_clips(reference, policy, device=cfg.device, batch=4096, seed=cfg.seed)
 
 
 def _mean_last(history: list[dict], key: str, n: int = 10) -> float | None:
