@@ -4,7 +4,7 @@
     python benchmarks/soak.py --device cpu --worlds 8 --world-steps 4000       # small, on the CPU
 
 The env runs as in training (``ImitationEnv`` with automatic resets and random start frames; with
-``--hard-negative`` also the clip weights, rescaled every 32 steps as the trainer does — off by
+``--hard-negative`` also the clip weights, updated every 32 steps as the trainer does — off by
 default because the weights soon send nearly every reset to the one clip that fails most, the
 spinning one, and the soak should cover every reference) on references built to break it (:func:`extreme_motions`): a clean walk, the
 walk with 3 m root jumps (``motion.artifacts.root_jump``) and with 25 m teleports every second,
@@ -24,7 +24,7 @@ constraints were dropped for that world; a lower bound, only the last of the sub
 Steps/s are world-steps per second of the whole loop.
 
 Isolation (``isolation_check``): three envs of the same settings and seed (hard-negative sampling
-off: a failing world doubles its clip's weight, which changes what *other* worlds draw at their
+off: a failing world raises its clip's weight, which changes what *other* worlds draw at their
 next reset, by design) run the same random actions; in run A world k gets NaN velocities at step
 s, run B has no fault, run B' repeats B. Every other world's body states in A must equal B's:
 bitwise where B and B' agree bitwise (the CPU), else within twice the B-vs-B' difference (the
@@ -130,7 +130,7 @@ def run_soak(env, steps: int, action_scale: float = 3.0, fault_every: int = 0, s
         seed: seed of the action stream.
         max_crashes: stop after this many exceptions out of ``env.step``.
         progress: optional ``fn(steps_done)``, told every few hundred steps.
-        rescale_every: with hard-negative weights on, ``env.rescale_weights()`` every this many steps
+        rescale_every: with hard-negative weights on, ``env.update_hard_negative_weights()`` every this many steps
             (the trainer's once per iteration of 32 steps).
 
     Returns:
@@ -183,7 +183,7 @@ def run_soak(env, steps: int, action_scale: float = 3.0, fault_every: int = 0, s
         bad_state += ~(_finite_rows(wp.to_torch(env.state.body_q), n) & _finite_rows(wp.to_torch(env.state.body_qd), n))
         bad_obs += ~(_finite_rows(env.obs, n) & torch.isfinite(env.reward))
         if env.config.hard_negative and rescale_every > 0 and (k + 1) % rescale_every == 0:
-            env.rescale_weights()
+            env.update_hard_negative_weights()
         if progress is not None and (k + 1) % 200 == 0:
             progress(k + 1)
     wp.synchronize_device(env.device)

@@ -1,9 +1,17 @@
-"""Hard-negative clip sampling: per-clip weights that double on failure, and weighted draws.
+"""Hard-negative clip sampling: per-clip weights that follow each clip's failure rate, and weighted draws.
 
-Weights (C,) float32 start at 1. After every policy step each clip with at least one failed world
-(terminated early) has its weight doubled once, capped at ``max_weight``. Worlds that need a reset
-draw a clip with probability weight / sum(weights) (inverse CDF on the inclusive prefix sum) and a
-start frame uniformly in [0, length - 2], so at least one transition remains.
+Every policy step adds each ended episode (and each that ended by early termination, a failure) to its
+clip's counts. Once per iteration the trainer calls :func:`update_weights`: a clip with ``e`` ended
+episodes of which ``f`` failed moves its weight (C,) float32, starting at 1, to
+``max(floor, (1 - smoothing) * w + smoothing * (f + 1) / (e + 2))`` (a Laplace-smoothed failure rate);
+clips with no ended episode keep theirs. Weights follow the failure *rate*, not the failure count: a
+count grows with how often a clip is drawn, so doubling on every failure fed back on itself and starved
+clips (14 shared clips, 8,192 worlds, H100: from iteration 50 on the least weight sat at the 1e-3 floor of the
+old per-iteration rescale, the mean at 0.71 of the largest, so about 4 clips were hardly drawn).
+The floor keeps mastered clips in the draw.
+
+Worlds that need a reset draw a clip with probability weight / sum(weights) (inverse CDF on the
+inclusive prefix sum) and a start frame uniformly in [0, length - 2], so at least one transition remains.
 """
 
 from __future__ import annotations
@@ -11,30 +19,45 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+SMOOTHING = 0.1
+"""weight of one iteration's failure rate in the moving average"""
+FLOOR = 0.02
+"""least weight of a clip (a clip that always fails tends to 1)"""
+
 
 @wp.kernel
-def mark_failures_kernel(
+def count_outcomes_kernel(
+    done: wp.array[wp.int32],
     terminated: wp.array[wp.int32],
     world_clip: wp.array[wp.int32],
     # outputs
+    clip_ended: wp.array[wp.int32],
     clip_failed: wp.array[wp.int32],
 ):
     w = wp.tid()
-    if terminated[w] != 0:
-        clip_failed[world_clip[w]] = 1
+    if done[w] != 0:
+        c = world_clip[w]
+        wp.atomic_add(clip_ended, c, 1)
+        if terminated[w] != 0:
+            wp.atomic_add(clip_failed, c, 1)
 
 
 @wp.kernel
 def update_weights_kernel(
-    max_weight: float,
+    smoothing: float,
+    floor: float,
     # outputs
+    clip_ended: wp.array[wp.int32],
     clip_failed: wp.array[wp.int32],
     weights: wp.array[float],
 ):
     c = wp.tid()
-    if clip_failed[c] != 0:
-        weights[c] = wp.min(weights[c] * 2.0, max_weight)
-        clip_failed[c] = 0
+    ended = clip_ended[c]
+    if ended > 0:
+        rate = (float(clip_failed[c]) + 1.0) / (float(ended) + 2.0)
+        weights[c] = wp.max((1.0 - smoothing) * weights[c] + smoothing * rate, floor)
+    clip_ended[c] = 0
+    clip_failed[c] = 0
 
 
 @wp.func
@@ -78,14 +101,24 @@ def sample_clips_kernel(
     clip_last[w] = clip_start[c] + clip_length[c] - 1
 
 
-def update_weights(terminated, world_clip, clip_failed, weights, max_weight: float = 2.0**20, device=None):
-    """Double (once) the weight of every clip that failed in some world; clears ``clip_failed``."""
-    if terminated.shape != world_clip.shape:
-        raise ValueError(f"terminated {terminated.shape} and world_clip {world_clip.shape} differ")
-    if clip_failed.shape != weights.shape:
-        raise ValueError(f"clip_failed {clip_failed.shape} and weights {weights.shape} differ")
-    wp.launch(mark_failures_kernel, dim=terminated.shape[0], inputs=[terminated, world_clip], outputs=[clip_failed], device=device)
-    wp.launch(update_weights_kernel, dim=weights.shape[0], inputs=[float(max_weight)], outputs=[clip_failed, weights], device=device)
+def count_outcomes(done, terminated, world_clip, clip_ended, clip_failed, device=None):
+    """Add this step's ended episodes (``done``) and failures (``terminated``) to each clip's counts."""
+    if not (done.shape == terminated.shape == world_clip.shape):
+        raise ValueError(f"done {done.shape}, terminated {terminated.shape} and world_clip {world_clip.shape} differ")
+    if clip_ended.shape != clip_failed.shape:
+        raise ValueError(f"clip_ended {clip_ended.shape} and clip_failed {clip_failed.shape} differ")
+    wp.launch(count_outcomes_kernel, dim=done.shape[0], inputs=[done, terminated, world_clip],
+              outputs=[clip_ended, clip_failed], device=device)
+
+
+def update_weights(clip_ended, clip_failed, weights, smoothing: float = SMOOTHING, floor: float = FLOOR, device=None):
+    """Move each clip's weight towards its smoothed failure rate (module docstring); clears the counts."""
+    if not (clip_ended.shape == clip_failed.shape == weights.shape):
+        raise ValueError(f"clip_ended {clip_ended.shape}, clip_failed {clip_failed.shape} and weights {weights.shape} differ")
+    if not (0.0 < smoothing <= 1.0 and 0.0 < floor <= 1.0):
+        raise ValueError(f"smoothing must be in (0, 1] and floor in (0, 1], got {smoothing}, {floor}")
+    wp.launch(update_weights_kernel, dim=weights.shape[0], inputs=[float(smoothing), float(floor)],
+              outputs=[clip_ended, clip_failed, weights], device=device)
 
 
 def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, frame, clip_last, random_start=True, device=None):
@@ -109,12 +142,17 @@ def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, 
 # numpy reference
 
 
-def update_weights_numpy(terminated, world_clip, weights, max_weight: float = 2.0**20) -> np.ndarray:
-    failed = np.zeros(weights.shape[0], bool)
-    failed[world_clip[terminated != 0]] = True
-    out = weights.copy()
-    out[failed] = np.minimum(out[failed] * 2.0, max_weight)
-    return out
+def count_outcomes_numpy(done, terminated, world_clip, clip_count: int):
+    """(ended, failed) (C,) int64 counts of one step."""
+    ended = np.bincount(world_clip[done != 0], minlength=clip_count)
+    failed = np.bincount(world_clip[(done != 0) & (terminated != 0)], minlength=clip_count)
+    return ended, failed
+
+
+def update_weights_numpy(ended, failed, weights, smoothing: float = SMOOTHING, floor: float = FLOOR) -> np.ndarray:
+    rate = (failed.astype(np.float64) + 1.0) / (ended.astype(np.float64) + 2.0)
+    moved = np.maximum((1.0 - smoothing) * weights.astype(np.float64) + smoothing * rate, floor)
+    return np.where(ended > 0, moved, weights).astype(np.float32)
 
 
 def sample_clips_numpy(u_clip, u_frame, weights, clip_start, clip_length):

@@ -42,8 +42,8 @@ def test_single_process_context_is_the_identity(monkeypatch):
     monkeypatch.delenv("WORLD_SIZE", raising=False)
     ctx = Distributed.from_env("cpu")
     assert ctx.is_main and not ctx.active and ctx.world_size == 1
-    w = torch.tensor([1.0, 2.0]); ctx.sync_hard_negative_weights(w, torch.ones(2))
-    assert w.tolist() == [1.0, 2.0]
+    w = torch.tensor([1, 2], dtype=torch.int32); ctx.sum_clip_counts(w)
+    assert w.tolist() == [1, 2]
     assert ctx.reduce_stats({"a": 1.5}) == {"a": 1.5} and ctx.any_flags([True, False]) == [True, False]
     assert ctx.gather_digests([w]) == [tensor_digest([w])] != [tensor_digest([w + 1])]
 
@@ -63,10 +63,11 @@ def _helpers_worker(rank: int, world_size: int, port: int, result_dir: str) -> N
         p = torch.nn.Parameter(torch.zeros(5))
         p.grad = torch.full((5,), float(rank + 1))
         ctx.average_gradients([p])
-        # hard-negative weights: clip 0 doubled twice on rank 0, clip 1 once on rank 1
-        before = torch.tensor([0.5, 0.25, 1.0])
-        after = before * torch.tensor([[4.0, 1.0, 1.0], [1.0, 2.0, 1.0]])[rank]
-        ctx.sync_hard_negative_weights(after, before)
+        # hard-negative counts: per-rank ended / failed episodes of 3 clips
+        ended = torch.tensor([[5, 0, 2], [1, 3, 0]], dtype=torch.int32)[rank].clone()
+        failed = torch.tensor([[4, 0, 0], [1, 2, 0]], dtype=torch.int32)[rank].clone()
+        ctx.sum_clip_counts(ended, failed)
+        after = torch.stack([ended, failed])
         stats = ctx.reduce_stats({"iteration": 3, "reward/total": float(rank), "steps_per_s": 10.0,
                                   "episodes": rank, "episode_length": 6.0 if rank else float("nan")})
         flags = ctx.any_flags([rank == 1, False])
@@ -94,7 +95,7 @@ def test_helpers_merge_exactly_across_two_gloo_processes(tmp_path):
     np.testing.assert_allclose(r[0]["mean"].numpy(), every.mean(0), rtol=1e-10)
     np.testing.assert_allclose(r[0]["var"].numpy(), every.var(0), rtol=1e-10)
     assert r[0]["grad"].tolist() == [1.5] * 5
-    assert r[0]["weights"].tolist() == [2.0, 0.5, 1.0]  # 2 + 1 doublings summed, clip 2 untouched
+    assert r[0]["weights"].tolist() == [[6, 3, 2], [5, 2, 0]]  # ended and failed summed per clip
     stats = r[0]["stats"]
     assert stats["iteration"] == 3 and stats["reward/total"] == 0.5 and stats["steps_per_s"] == 20.0
     assert stats["episodes"] == 1 and stats["episode_length"] == 6.0  # rank 0 ended none: only rank 1's counts

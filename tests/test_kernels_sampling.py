@@ -51,43 +51,67 @@ def _sample(need, seed, random_start, weights=WEIGHTS, sentinel=-5):
 # ------------------------------------------------------------------ weights
 
 
-def test_update_weights_matches_numpy_doubles_once_and_caps():
+def test_count_outcomes_matches_numpy_over_steps():
     rng = np.random.default_rng(1)
-    c_count, n, max_weight = 8, 40, 16.0
-    weights = np.array([1, 2, 4, 1, 12, 16, 1, 3], np.float32)
-    world_clip = rng.integers(0, c_count, size=n).astype(np.int32)
-    terminated = np.zeros(n, np.int32)
-    world_clip[:5] = 2
-    terminated[:5] = 1  # clip 2 failed in five worlds: doubled once, 4 -> 8
-    world_clip[5:7] = 4
-    terminated[5:7] = 1  # 12 -> 24, capped at 16
-    world_clip[7] = 5
-    terminated[7] = 1  # already at the cap
-    world_clip[8:12] = 0
-    terminated[8:12] = 0  # clip 0 only survived
-    rest = rng.integers(0, 2, size=n - 12)
-    terminated[12:] = rest * np.isin(world_clip[12:], [1, 6])  # a few more failures, on clips 1 and 6 only
-    world_clip[12:] = np.where(np.isin(world_clip[12:], [0, 2, 3, 4, 5, 7]), 1, world_clip[12:])
-    w_arr, failed = _f32(weights), wp.zeros(c_count, dtype=wp.int32, device=DEV)
-    term_arr, clip_arr = _i32(terminated), _i32(world_clip)
-    expect = weights.copy()
+    c_count, n = 6, 200
+    ended, failed = (wp.zeros(c_count, dtype=wp.int32, device=DEV) for _ in range(2))
+    expect_e, expect_f = np.zeros(c_count, np.int64), np.zeros(c_count, np.int64)
     for _ in range(3):
-        K.update_weights(term_arr, clip_arr, failed, w_arr, max_weight=max_weight, device=DEV)
-        expect = K.update_weights_numpy(terminated, world_clip, expect, max_weight=max_weight)
-        np.testing.assert_array_equal(w_arr.numpy(), expect)
-        np.testing.assert_array_equal(failed.numpy(), 0)  # cleared for the next step
-    # the reference itself: clip 2 doubled once per step, the cap holds, clips that never failed stay put
-    expect1 = K.update_weights_numpy(terminated, world_clip, weights, max_weight=max_weight)
-    assert expect1[2] == 8.0 and expect1[4] == 16.0 and expect1[5] == 16.0
-    assert expect1[0] == 1.0 and expect1[3] == 1.0 and expect1[7] == 3.0
-    assert expect[2] == 16.0  # 4 -> 8 -> 16 -> 16 (capped)
+        world_clip = rng.integers(0, c_count - 1, size=n).astype(np.int32)  # the last clip is never played
+        done = rng.integers(0, 2, size=n).astype(np.int32)
+        terminated = (done * rng.integers(0, 2, size=n)).astype(np.int32)
+        terminated[:3] = 1  # terminated but not done (cannot happen in the env): not counted
+        done[:3] = 0
+        K.count_outcomes(_i32(done), _i32(terminated), _i32(world_clip), ended, failed, device=DEV)
+        e, f = K.count_outcomes_numpy(done, terminated, world_clip, c_count)
+        expect_e, expect_f = expect_e + e, expect_f + f
+        np.testing.assert_array_equal(ended.numpy(), expect_e)
+        np.testing.assert_array_equal(failed.numpy(), expect_f)
+    assert expect_e[-1] == 0 and (expect_f <= expect_e).all() and expect_f.sum() > 0
 
 
-def test_update_weights_rejects_bad_shapes():
+def test_update_weights_matches_numpy_follows_rates_and_clears_counts():
+    rng = np.random.default_rng(2)
+    c_count = 64
+    weights = rng.uniform(0.01, 1.0, c_count).astype(np.float32)
+    ended_np = rng.integers(0, 50, c_count).astype(np.int32)
+    ended_np[:4] = 0  # no ended episode: weight unchanged
+    failed_np = (ended_np * rng.uniform(0, 1, c_count)).astype(np.int32)
+    w_arr, e_arr, f_arr = _f32(weights), _i32(ended_np), _i32(failed_np)
+    K.update_weights(e_arr, f_arr, w_arr, smoothing=0.3, floor=0.05, device=DEV)
+    expect = K.update_weights_numpy(ended_np, failed_np, weights, smoothing=0.3, floor=0.05)
+    np.testing.assert_allclose(w_arr.numpy(), expect, rtol=1e-6)
+    np.testing.assert_array_equal(e_arr.numpy(), 0)
+    np.testing.assert_array_equal(f_arr.numpy(), 0)
+    # the reference itself: untouched without episodes, the floor holds, and repeated updates with the
+    # same counts converge to the Laplace-smoothed rate whatever the start
+    np.testing.assert_array_equal(expect[:4], weights[:4])
+    assert expect.min() >= 0.05 - 1e-7
+    w = np.array([1.0, 0.02, 0.5], np.float32)
+    e, f = np.array([98, 98, 8]), np.array([48, 98, 0])
+    for _ in range(200):
+        w = K.update_weights_numpy(e, f, w, smoothing=0.1, floor=0.02)
+    np.testing.assert_allclose(w, [0.49, 0.99, 0.1], rtol=1e-4)
+
+
+def test_weights_do_not_feed_back_on_draw_frequency():
+    """Two clips that fail at the same rate keep equal weights even when one is drawn 10x as often (the
+    old doubling-per-failure weights diverged exactly there)."""
+    w = np.array([0.3, 0.9], np.float32)
+    for _ in range(100):
+        w = K.update_weights_numpy(np.array([1000, 100]), np.array([500, 50]), w)
+    assert abs(w[0] - w[1]) < 0.01 and abs(w[0] - 0.5) < 0.01
+
+
+def test_update_weights_rejects_bad_shapes_and_settings():
     with pytest.raises(ValueError):
-        K.update_weights(_i32([0, 1]), _i32([0]), _i32([0, 0]), _f32([1, 1]), device=DEV)
+        K.count_outcomes(_i32([0, 1]), _i32([0]), _i32([0, 0]), _i32([0]), _i32([0]), device=DEV)
     with pytest.raises(ValueError):
-        K.update_weights(_i32([0]), _i32([0]), _i32([0, 0]), _f32([1, 1, 1]), device=DEV)
+        K.count_outcomes(_i32([0]), _i32([0]), _i32([0]), _i32([0, 0]), _i32([0]), device=DEV)
+    with pytest.raises(ValueError):
+        K.update_weights(_i32([0, 0]), _i32([0, 0]), _f32([1, 1, 1]), device=DEV)
+    with pytest.raises(ValueError):
+        K.update_weights(_i32([0]), _i32([0]), _f32([1]), smoothing=0.0, device=DEV)
 
 
 # ------------------------------------------------------------------ inverse CDF

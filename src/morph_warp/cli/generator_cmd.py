@@ -92,11 +92,11 @@ def run_pretrain(args) -> int:
 def _metrics_table(motions) -> str:
     from morph_warp.cli.common import progress
     from morph_warp.cli.table import format_table
-    from morph_warp.metrics import motion_metrics
+    from morph_warp.metrics import metric_device, motion_metrics
 
     keys = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"),
             ("jitter", "jitter"), ("bone_std_mm", "bone std mm"))
-    rows = [motion_metrics(m, device="cpu") for m in progress(motions, len(motions), "metrics")]
+    rows = [motion_metrics(m, device=metric_device("cuda")) for m in progress(motions, len(motions), "metrics")]
     means = [sum(r[k] for r in rows) / len(rows) for k, _ in keys]
     return format_table(["mean over samples"] + [h for _, h in keys], [[f"{len(rows)} clips"] + means])
 

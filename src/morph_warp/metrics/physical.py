@@ -178,6 +178,16 @@ def clip_metrics(joints, body_transforms, fps: float, shapes: BodyShapes | None 
     return out
 
 
+def metric_device(fallback: str = "cpu") -> str:
+    """Warp device for per-clip metric kernels: "cpu" when this Warp build has its CPU backend (small
+    per-clip launches are cheapest there), else ``fallback`` (e.g. the simulation's "cuda": some
+    Warp builds ship without the LLVM CPU JIT)."""
+    import warp as wp
+
+    wp.init()
+    return "cpu" if wp.is_cpu_available() else str(fallback)
+
+
 def mpjpe_mm(a, b, device="cpu") -> float:
     """MPJPE between two clips, mm: over the 22 HumanML3D joints, or 24 when both have 24.
 

@@ -21,12 +21,9 @@ What each rank owns and what is synchronised:
 - **Observation normaliser**: every step, each rank's batch moments (count, mean, population variance)
   are gathered and merged exactly with Chan et al.'s parallel formula (:func:`merge_moments`) into one
   update, the same as one process normalising all ranks' observations of that step together.
-- **Hard-negative weights**: after every iteration the per-rank doublings are summed: with ``w0`` the
-  (common) weights at the start of the iteration and ``w_r`` rank r's at its end, the merged weight is
-  ``w0 * 2 ** sum_r log2(w_r / w0)`` (capped at 2**20 as the env caps), then rescaled as in one
-  process. Every failure on any rank counts, as it would for one process holding all worlds, except
-  that a clip failing in the same step on two ranks doubles twice (one process doubles it once).
-  We prefer this to the element-wise maximum, which forgets failures of one clip on other ranks.
+- **Hard-negative weights**: after every iteration each clip's counts of ended and failed episodes are
+  summed over the ranks, and every rank moves its weights with the summed counts
+  (``kernels/sampling.update_weights``), exactly as one process holding all worlds would.
 - **Adaptive learning rate** (``--ppo.desired-kl``): driven by the KL of each minibatch averaged over
   the ranks, so every rank keeps the same learning rate.
 - **Stopping**: Ctrl-C/SIGTERM on any rank and the ``--minutes`` deadline are or-reduced after every
@@ -55,8 +52,6 @@ from typing import Iterable, Sequence
 
 import torch
 
-# hard-negative weight cap of the env (kernels/sampling.update_weights's default max_weight)
-MAX_WEIGHT = 2.0**20
 # statistics weighted by the episodes that ended on each rank when reduced
 EPISODE_KEYS = ("episode_return", "episode_length", "success_rate")
 # statistics summed over the ranks when reduced (the others are averaged)
@@ -255,22 +250,20 @@ class Distributed:
 
     # ------------------------------------------------------------------ hard-negative weights
     @torch.no_grad()
-    def sync_hard_negative_weights(self, weights: torch.Tensor, before: torch.Tensor) -> None:
-        """Merge the ranks' hard-negative weights in place: ``before * 2 ** sum_r log2(weights_r / before)``.
+    def sum_clip_counts(self, *counts: torch.Tensor) -> None:
+        """Sum per-clip episode counts over the ranks, in place (every rank then updates the same weights).
 
         Args:
-            weights: (C,) float32 this rank's weights after an iteration (the env's view; written in place).
-            before: (C,) the weights every rank had at the start of that iteration (positive).
+            counts: (C,) int32 tensors (the env's ``clip_ended`` and ``clip_failed`` views).
         """
         if not self.active:
             return
         import torch.distributed as dist
 
-        doublings = torch.log2(weights.double() / before.to(weights.device).double())
-        buf = self._comm(doublings)
+        buf = self._comm(torch.stack([c.to(torch.float64) for c in counts]))
         dist.all_reduce(buf, op=dist.ReduceOp.SUM)
-        merged = before.to(weights.device).double() * torch.exp2(buf.to(weights.device))
-        weights.copy_(merged.clamp(max=MAX_WEIGHT).to(weights.dtype))
+        for c, total in zip(counts, buf.to(counts[0].device)):
+            c.copy_(total.round().to(c.dtype))
 
     # ------------------------------------------------------------------ control flow and logging
     def any_flags(self, flags: Sequence[bool]) -> list[bool]:

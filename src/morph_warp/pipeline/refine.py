@@ -344,14 +344,15 @@ def refined_motion(sim: SimulatedClip, control_hz: float, fps: float, frames: in
     return motion, np.concatenate([p, g], axis=-1).astype(np.float32)
 
 
-def _metrics_or_none(motion) -> dict | None:
+def _metrics_or_none(motion, device: str = "cpu") -> dict | None:
     from morph_warp.metrics import motion_metrics
     from morph_warp.metrics.physical import MIN_FRAMES
 
-    return motion_metrics(motion, device="cpu") if motion.frame_count >= MIN_FRAMES else None
+    return motion_metrics(motion, device=device) if motion.frame_count >= MIN_FRAMES else None
 
 
-def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict):
+def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict,
+                metric_device: str = "cpu"):
     """Imitation selection of one clip: a ``RefinedClip`` (refined motion, MPJPE, accepted, metrics).
 
     Args:
@@ -361,15 +362,16 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
         control_hz: the policy rate of ``sim``.
         tau_m: accept when MPJPE (over the refined frames) is below this, metres, and the simulation
             did not fail.
+        metric_device: Warp device of the MPJPE and metric kernels.
     """
     from morph_warp.metrics import mpjpe_mm
     from morph_warp.motion.formats.refined import RefinedClip
 
     refined, body_q = refined_motion(sim, control_hz, motion.fps, motion.frame_count, motion.name, motion.condition)
     t = refined.frame_count
-    error = mpjpe_mm(preprocessed.joints[:t], refined.joints, device="cpu")
+    error = mpjpe_mm(preprocessed.joints[:t], refined.joints, device=metric_device)
     accepted = (not sim.failed) and error < 1000.0 * tau_m
-    metrics_refined = _metrics_or_none(refined)
+    metrics_refined = _metrics_or_none(refined, metric_device)
     return RefinedClip(
         name=motion.name, condition=motion.condition, fps=motion.fps, input_joints=motion.joints,
         refined_joints=refined.joints, refined_body_q=body_q, refined_rotations=refined.rotations,
@@ -413,7 +415,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     """
     import torch
 
-    from morph_warp.metrics import motion_metrics
+    from morph_warp.metrics import metric_device, motion_metrics
     from morph_warp.motion.preprocess import preprocess
     from morph_warp.pipeline import batching, chunks
     from morph_warp.sim.reference import build_reference
@@ -429,11 +431,12 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     control_hz = float(policy.env_config.control_hz)
     chunk, overlap = chunks.chunk_frames(chunk_s, chunk_overlap_s, control_hz)
     torch.manual_seed(int(seed))
+    metrics_on = metric_device(device)
     t0 = time.perf_counter()
     prepared, before = [], []
     for m in motions:
         prepared.append(preprocess(m, max_tilt_deg=policy.max_tilt_deg)[0])
-        before.append(motion_metrics(m, device="cpu"))
+        before.append(motion_metrics(m, device=metrics_on))
         report("prepare", 1)
     try:
         reference = build_reference(prepared, control_hz)
@@ -451,7 +454,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     t2 = time.perf_counter()
     clips = []
     for m, pre, sim, mb in zip(motions, prepared, simulated, before):
-        clips.append(select_clip(m, pre, sim, control_hz, tau_m, mb))
+        clips.append(select_clip(m, pre, sim, control_hz, tau_m, mb, metrics_on))
         report("select", 1)
     t3 = time.perf_counter()
     timings = {"prepare_s": t1 - t0, "env_build_s": sim_info["env_build_s"], "simulate_s": sim_info["simulate_s"],

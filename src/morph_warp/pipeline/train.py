@@ -420,15 +420,14 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     interrupted = False
     with (open(out / "history.jsonl", "a") if main else contextlib.nullcontext()) as hist_file, _StopRequest() as stop:
         while cfg.iterations is None or runner.iteration < cfg.iterations:
-            if ctx.active:
-                weights_before, steps_before = env.weights.clone(), runner.env_steps
+            steps_before = runner.env_steps
             stats = runner.run_iteration()
             if ctx.active:
-                ctx.sync_hard_negative_weights(env.weights, weights_before)
+                ctx.sum_clip_counts(env.clip_ended, env.clip_failed)
                 runner.env_steps = steps_before + ctx.sum_int(runner.env_steps - steps_before)
                 stats = ctx.reduce_stats(stats)
                 stats["env_steps"] = runner.env_steps
-            env.rescale_weights()
+            env.update_hard_negative_weights()
             w = env.weights
             stats["weight_min"], stats["weight_max"] = float(w.min()), float(w.max())
             stats["weight_spread"] = stats["weight_max"] / stats["weight_min"]

@@ -77,7 +77,8 @@ class EnvConfig:
     """PD gain table: 'phc' or 'morph' (Morph's code). PHC's stiffer ankles hold an open-loop standing
     reference better: MPJPE after 0.83 s of zero residual actions 27 mm vs 51 mm (CPU, tests/test_env.py)"""
     hard_negative: bool = True
-    """double a clip's sampling weight each time its imitation fails"""
+    """draw clips in proportion to their smoothed failure rate (``kernels/sampling.py``; the trainer updates the
+    weights once per iteration with :meth:`ImitationEnv.update_hard_negative_weights`)"""
     ground_resets: bool = True
     """a reference state start below the floor is raised until the lowest point of the humanoid's collision shapes is
     at z = 0 (starts above the floor are left as they are: they fall). Generated clips sink: 36% of the shared clips'
@@ -189,6 +190,7 @@ class ImitationEnv:
         self.clip_length = arr(reference.clip_length, wp.int32)
         self._weights = wp.ones(c, dtype=wp.float32, device=d)
         self._cdf = wp.zeros(c, dtype=wp.float32, device=d)
+        self._clip_ended = wp.zeros(c, dtype=wp.int32, device=d)
         self._clip_failed = wp.zeros(c, dtype=wp.int32, device=d)
         self._lower = arr(lay.hinge_lower, wp.float32)
         self._upper = arr(lay.hinge_upper, wp.float32)
@@ -241,6 +243,7 @@ class ImitationEnv:
         self.mpjpe, self.terminated, self.truncated, self.done = t(self._mpjpe), t(self._terminated), t(self._truncated), t(self._done)
         self.episode_return, self.episode_length = t(self._episode_return), t(self._episode_length)
         self.world_clip, self.frame, self.weights = t(self._world_clip), t(self._frame), t(self._weights)
+        self.clip_ended, self.clip_failed = t(self._clip_ended), t(self._clip_failed)
 
     @property
     def observation_size(self) -> int:
@@ -307,7 +310,7 @@ class ImitationEnv:
                           imitation.REWARD_TERMS.index("energy"), float(cfg.energy_clip_w), int(cfg.energy_grace_steps)],
                   outputs=[self._reward, self._done, self._episode_return, self._episode_length], device=d)
         if cfg.hard_negative:
-            sampling.update_weights(self._terminated, self._world_clip, self._clip_failed, self._weights, device=d)
+            sampling.count_outcomes(self._done, self._terminated, self._world_clip, self._clip_ended, self._clip_failed, device=d)
 
     def _post_step_device(self):
         if self.config.auto_reset:
@@ -352,15 +355,13 @@ class ImitationEnv:
             self._observe()
         return self.obs
 
-    def rescale_weights(self, floor: float = 1e-3):
-        """Divide the hard-negative weights by their maximum, keeping each at least ``floor``.
-
-        Doubling alone runs every weight up to the cap, where sampling is uniform again; rescaling
-        (the trainer does it once per iteration) keeps the ratios and the numbers bounded.
-        """
-        with self._on_stream():
-            w = self.weights
-            w.div_(w.max()).clamp_(min=floor)
+    def update_hard_negative_weights(self):
+        """Move the clip weights towards the failure rates counted since the last call and clear the counts
+        (``kernels/sampling.update_weights``; the trainer calls it once per iteration, after summing
+        ``clip_ended`` / ``clip_failed`` over ranks). No-op without ``hard_negative``."""
+        if self.config.hard_negative:
+            with self._on_stream():
+                sampling.update_weights(self._clip_ended, self._clip_failed, self._weights, device=self.device)
 
     def step(self, actions=None):
         """Advance every world one policy step; done worlds are reset before the new ``obs`` is written.
