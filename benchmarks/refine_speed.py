@@ -37,6 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="seconds per clip (default 10)")
     ap.add_argument("--batch", type=int, default=1000, help="parallel worlds (default 1000)")
     ap.add_argument("--workers", type=int, default=8, help="processes generating the clips (default 8)")
+    ap.add_argument("--refine-workers", type=int, default=None,
+                    help="processes for refine's per-clip host stages (default: refine's own, min(CPUs, 8))")
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args(argv)
 
@@ -54,12 +56,13 @@ def main(argv=None) -> int:
     motion_s = sum(m.duration for m in motions)
     refine_motions(motions[:8], policy, device=args.device, batch=8)  # compile, capture
     t0 = time.perf_counter()
-    result = refine_motions(motions, policy, device=args.device, batch=args.batch)
+    result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers)
     wall = time.perf_counter() - t0
     tm = result.timings
     summary = result.summary()
-    rows = [("prepare (CPU)", tm["prepare_s"]), ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
-            ("metrics + selection (CPU)", tm["metrics_s"]), ("whole refine call", wall)]
+    procs = result.stats["workers"]
+    rows = [(f"prepare ({procs} processes)", tm["prepare_s"]), ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
+            (f"metrics + selection ({procs} processes)", tm["metrics_s"]), ("whole refine call", wall)]
     print(f"{len(motions)} clips, {motion_s:.0f} s of motion, batch {args.batch}, {_report.card_name(args.device)}")
     print(_report.format_table(["stage", "seconds", "x real time"],
                                [[name, s, f"{motion_s / s:,.0f}" if s > 0 else "-"] for name, s in rows]))
@@ -68,7 +71,7 @@ def main(argv=None) -> int:
           f"(target >= {TARGET_FACTOR:,.0f}x); IFR {summary.get('ifr')}")
     _report.write_result(args.name, {
         "benchmark": "refine_speed", **_report.environment(args.device), "clips": len(motions), "motion_s": motion_s,
-        "batch": args.batch, "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
+        "batch": args.batch, "refine_workers": procs, "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
         "summary": summary})
     return 0

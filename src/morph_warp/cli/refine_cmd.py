@@ -76,6 +76,9 @@ def add_parser(sub) -> None:
     p.add_argument("--chunk-overlap-seconds", type=float, default=2.0, metavar="S",
                    help="overlap of consecutive chunks, seconds, blended from the earlier chunk to the later one; "
                         "at most half of --chunk-seconds (default: 2)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes for the per-clip host work (preprocessing, metrics, selection); "
+                        "default: 1 below 256 clips, else min(CPUs, 8)")
     p.add_argument("--shard", metavar="I/N", default=None,
                    help="refine only shard I of N (blocks of --batch clips, block b to shard b mod N) into "
                         "OUT.shard-I-of-N.npz; default under torchrun: RANK/WORLD_SIZE; merge with refine-merge")
@@ -217,7 +220,7 @@ def run(args) -> int:
         result = refine_motions(motions, policy, device=args.device, batch=args.batch, tau_m=args.tau, seed=args.seed,
                                 record=args.rerun is not None, progress=progress, world_count=world_count,
                                 chunk_s=chunk_s, chunk_overlap_s=args.chunk_overlap_seconds,
-                                warn=lambda line: tqdm.write(line, file=sys.stderr))
+                                warn=lambda line: tqdm.write(line, file=sys.stderr), workers=args.workers)
     finally:
         for bar in bars.values():
             bar.close()

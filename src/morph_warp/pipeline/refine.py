@@ -351,6 +351,14 @@ def _metrics_or_none(motion, device: str = "cpu") -> dict | None:
     return motion_metrics(motion, device=device) if motion.frame_count >= MIN_FRAMES else None
 
 
+def prepare_clip(motion, max_tilt_deg: float, metric_device: str = "cpu"):
+    """(preprocessed motion, input metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``)."""
+    from morph_warp.metrics import motion_metrics
+    from morph_warp.motion.preprocess import preprocess
+
+    return preprocess(motion, max_tilt_deg=max_tilt_deg)[0], motion_metrics(motion, device=metric_device)
+
+
 def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict,
                 metric_device: str = "cpu"):
     """Imitation selection of one clip: a ``RefinedClip`` (refined motion, MPJPE, accepted, metrics).
@@ -385,7 +393,7 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
 def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
                    record: bool = False, progress=None, world_count: int | None = None,
                    chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S,
-                   warn=None) -> RefineResult:
+                   warn=None, workers: int | None = None) -> RefineResult:
     """Refine clips with a policy (the module docstring describes the steps).
 
     Args:
@@ -405,6 +413,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
             (``pipeline.chunks``); None or 0: never.
         chunk_overlap_s: overlap of consecutive chunks, seconds (at most half a chunk).
         warn: ``fn(line)`` told when the worlds are halved after an out-of-memory error (default: stderr).
+        workers: processes for the per-clip host stages (preprocess and input metrics; selection and
+            output metrics), ``pipeline.clip_workers``; None: 1 below 256 clips, else up to 8 CPUs.
 
     Returns:
         A :class:`RefineResult`.
@@ -415,9 +425,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     """
     import torch
 
-    from morph_warp.metrics import metric_device, motion_metrics
-    from morph_warp.motion.preprocess import preprocess
-    from morph_warp.pipeline import batching, chunks
+    from morph_warp.metrics import metric_device
+    from morph_warp.pipeline import batching, chunks, clip_workers
     from morph_warp.sim.reference import build_reference
 
     motions = list(motions)
@@ -432,35 +441,37 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     chunk, overlap = chunks.chunk_frames(chunk_s, chunk_overlap_s, control_hz)
     torch.manual_seed(int(seed))
     metrics_on = metric_device(device)
-    t0 = time.perf_counter()
-    prepared, before = [], []
-    for m in motions:
-        prepared.append(preprocess(m, max_tilt_deg=policy.max_tilt_deg)[0])
-        before.append(motion_metrics(m, device=metrics_on))
-        report("prepare", 1)
     try:
-        reference = build_reference(prepared, control_hz)
+        procs = clip_workers.auto_workers(len(motions), workers)
     except ValueError as err:
-        raise InputError(None, str(err)) from None
-    units = chunks.plan_units(reference.clip_length, chunk, overlap)
-    split = chunks.is_split(units, reference.clip_count)
-    sim_reference = chunks.split_reference(reference, units) if split else reference
-    t1 = time.perf_counter()
-    simulated, sim_info, worlds, retries = _simulate_with_fallback(
-        sim_reference, policy, device, batch, seed, record, world_count, len(motions),
-        lambda count: report("simulate", count), warn or batching.warn_stderr)
-    if split:
-        simulated = chunks.stitch_all(simulated, units, reference)
-    t2 = time.perf_counter()
-    clips = []
-    for m, pre, sim, mb in zip(motions, prepared, simulated, before):
-        clips.append(select_clip(m, pre, sim, control_hz, tau_m, mb, metrics_on))
-        report("select", 1)
+        raise InputError("--workers", str(err)) from None
+    with clip_workers.ClipPool(procs) as pool:
+        t0 = time.perf_counter()
+        prepared_before = pool.map(prepare_clip, [(m, policy.max_tilt_deg, metrics_on) for m in motions],
+                                   lambda: report("prepare", 1))
+        prepared, before = [p for p, _ in prepared_before], [b for _, b in prepared_before]
+        try:
+            reference = build_reference(prepared, control_hz)
+        except ValueError as err:
+            raise InputError(None, str(err)) from None
+        units = chunks.plan_units(reference.clip_length, chunk, overlap)
+        split = chunks.is_split(units, reference.clip_count)
+        sim_reference = chunks.split_reference(reference, units) if split else reference
+        t1 = time.perf_counter()
+        simulated, sim_info, worlds, retries = _simulate_with_fallback(
+            sim_reference, policy, device, batch, seed, record, world_count, len(motions),
+            lambda count: report("simulate", count), warn or batching.warn_stderr)
+        if split:
+            simulated = chunks.stitch_all(simulated, units, reference)
+        t2 = time.perf_counter()
+        clips = pool.map(
+            select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
+            lambda: report("select", 1))
     t3 = time.perf_counter()
     timings = {"prepare_s": t1 - t0, "env_build_s": sim_info["env_build_s"], "simulate_s": sim_info["simulate_s"],
                "metrics_s": t3 - t2, "total_s": t3 - t0}
     chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
-    stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked,
+    stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
              "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries}
     return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
                         timings=timings, stats=stats,

@@ -1,0 +1,87 @@
+"""Per-clip host stages of refinement in worker processes.
+
+Preprocessing, input metrics and imitation selection (resampling, forward kinematics, MPJPE,
+metrics) are numpy work of a few milliseconds per clip, done one clip at a time: for 1,000 ten-second
+clips they took 24 s against 5.5 s of GPU simulation (H100, ``benchmarks/RESULTS.md``). They are
+independent per clip, so a :class:`ClipPool` spreads them over processes.
+
+Workers are started with ``spawn`` (a fork would copy the parent's CUDA state, which a child may not
+use) and import only numpy, Warp and this package; each compiles nothing new (the Warp kernel cache
+is shared on disk). Starting them costs about a second, so small inputs run in this process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+
+AUTO_MIN_CLIPS = 256
+"""with ``workers=None``, fewer clips than this run in this process (worker start-up would dominate)"""
+AUTO_MAX_WORKERS = 8
+
+
+def auto_workers(clip_count: int, requested: int | None) -> int:
+    """Processes for ``clip_count`` clips: ``requested`` when given (>= 1), else 1 below
+    ``AUTO_MIN_CLIPS`` clips and otherwise min(CPUs, ``AUTO_MAX_WORKERS``)."""
+    if requested is not None:
+        if int(requested) < 1:
+            raise ValueError(f"workers must be >= 1, got {requested}")
+        return int(requested)
+    if clip_count < AUTO_MIN_CLIPS:
+        return 1
+    return max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1,
+                      AUTO_MAX_WORKERS))
+
+
+class ClipPool:
+    """``workers`` processes (1: none, work runs in this process) for several :meth:`map` calls; a
+    context manager. One pool serves both refine stages, so the processes start once."""
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._pool = None
+
+    def __enter__(self):
+        if self.workers > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_init_worker)
+        return self
+
+    def __exit__(self, *exc):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def map(self, fn, items, progress=None) -> list:
+        """``[fn(*item) for item in items]`` in order.
+
+        Args:
+            fn: a module-level function (picklable), called with each item's tuple.
+            items: a list of argument tuples.
+            progress: optional ``fn()`` called once per finished item.
+        """
+        tick = progress or (lambda: None)
+        out = []
+        if self._pool is None or len(items) <= 1:
+            for item in items:
+                out.append(fn(*item))
+                tick()
+            return out
+        chunk = max(1, len(items) // (4 * self.workers))
+        for result in self._pool.map(_call, [(fn, item) for item in items], chunksize=chunk):
+            out.append(result)
+            tick()
+        return out
+
+
+def _init_worker() -> None:
+    from morph_warp.kernels.runtime import init_warp
+
+    init_warp()
+
+
+def _call(job):
+    fn, item = job
+    return fn(*item)

@@ -1,0 +1,60 @@
+"""Refine's per-clip host stages in worker processes (``pipeline.clip_workers``): the same results as in
+this process, in order, with progress; the automatic worker count; a bad ``--workers``."""
+
+import numpy as np
+import pytest
+
+from morph_warp.pipeline import clip_workers
+
+
+def test_auto_workers_runs_small_inputs_here_and_honours_a_request():
+    assert clip_workers.auto_workers(clip_workers.AUTO_MIN_CLIPS - 1, None) == 1
+    assert 1 <= clip_workers.auto_workers(10_000, None) <= clip_workers.AUTO_MAX_WORKERS
+    assert clip_workers.auto_workers(3, 5) == 5
+    with pytest.raises(ValueError):
+        clip_workers.auto_workers(3, 0)
+
+
+def _clips(count: int = 3):
+    from morph_warp.motion.procedural import build_clip, sample_spec
+
+    return [build_clip(sample_spec(np.random.default_rng([i, 0]), label, 4.0, 20.0), name=f"{label}{i}")
+            for i, label in zip(range(count), ("walk", "wave", "squat"))]
+
+
+@pytest.fixture(scope="module")
+def refined_both(tiny_checkpoint):
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import refine_motions
+
+    policy = load_policy(tiny_checkpoint)
+    clips = _clips()
+    seen = []
+    here = refine_motions(clips, policy, batch=4, workers=1)
+    pooled = refine_motions(clips, policy, batch=4, workers=2, progress=lambda stage, n: seen.append((stage, n)))
+    return here, pooled, seen
+
+
+def test_two_processes_give_the_same_selection_and_metrics_in_order(refined_both):
+    here, pooled, _ = refined_both
+    assert here.stats["workers"] == 1 and pooled.stats["workers"] == 2
+    assert [c.name for c in pooled.clips] == [c.name for c in here.clips] == ["walk0", "wave1", "squat2"]
+    for a, b in zip(here.clips, pooled.clips):
+        assert a.mpjpe_mm == b.mpjpe_mm and a.accepted == b.accepted and a.failed == b.failed
+        assert a.metrics_before == b.metrics_before and a.metrics_after == b.metrics_after
+        np.testing.assert_array_equal(a.refined_joints, b.refined_joints)
+
+
+def test_progress_counts_every_clip_of_both_host_stages(refined_both):
+    _, _, seen = refined_both
+    for stage in ("prepare", "select"):
+        assert sum(n for s, n in seen if s == stage) == 3
+
+
+def test_bad_worker_count_is_an_input_error(tiny_checkpoint):
+    from morph_warp.errors import InputError
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import refine_motions
+
+    with pytest.raises(InputError, match="--workers"):
+        refine_motions(_clips(1), load_policy(tiny_checkpoint), workers=0)
