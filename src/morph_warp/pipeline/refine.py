@@ -351,12 +351,15 @@ def _metrics_or_none(motion, device: str = "cpu") -> dict | None:
     return motion_metrics(motion, device=device) if motion.frame_count >= MIN_FRAMES else None
 
 
-def prepare_clip(motion, max_tilt_deg: float, metric_device: str = "cpu"):
-    """(preprocessed motion, input metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``)."""
+def prepare_clip(motion, max_tilt_deg: float, control_hz: float, metric_device: str = "cpu"):
+    """(preprocessed motion, its reference arrays at ``control_hz`` (``sim.reference.prepare_clip``), input
+    metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``)."""
     from morph_warp.metrics import motion_metrics
     from morph_warp.motion.preprocess import preprocess
+    from morph_warp.sim import reference
 
-    return preprocess(motion, max_tilt_deg=max_tilt_deg)[0], motion_metrics(motion, device=metric_device)
+    pre = preprocess(motion, max_tilt_deg=max_tilt_deg)[0]
+    return pre, reference.prepare_clip(pre, control_hz), motion_metrics(motion, device=metric_device)
 
 
 def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict,
@@ -427,7 +430,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
 
     from morph_warp.metrics import metric_device
     from morph_warp.pipeline import batching, chunks, clip_workers
-    from morph_warp.sim.reference import build_reference
+    from morph_warp.sim.reference import join_clips
 
     motions = list(motions)
     if not motions:
@@ -447,11 +450,11 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         raise InputError("--workers", str(err)) from None
     with clip_workers.ClipPool(procs) as pool:
         t0 = time.perf_counter()
-        prepared_before = pool.map(prepare_clip, [(m, policy.max_tilt_deg, metrics_on) for m in motions],
-                                   lambda: report("prepare", 1))
-        prepared, before = [p for p, _ in prepared_before], [b for _, b in prepared_before]
+        done = pool.map(prepare_clip, [(m, policy.max_tilt_deg, control_hz, metrics_on) for m in motions],
+                        lambda: report("prepare", 1))
+        prepared, parts, before = ([d[i] for d in done] for i in range(3))
         try:
-            reference = build_reference(prepared, control_hz)
+            reference = join_clips(parts, [p.name for p in prepared], control_hz)
         except ValueError as err:
             raise InputError(None, str(err)) from None
         units = chunks.plan_units(reference.clip_length, chunk, overlap)

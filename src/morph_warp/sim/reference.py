@@ -99,13 +99,19 @@ def prepare_clip(motion: Motion, fps: float) -> dict:
 
 def build_reference(motions: list[Motion], fps: float = 30.0) -> ReferenceClips:
     """Concatenate clips at the control rate. Clips shorter than 2 frames at ``fps`` are refused."""
-    parts = []
-    for m in motions:
-        part = prepare_clip(m, fps)
+    return join_clips([prepare_clip(m, fps) for m in motions], [m.name for m in motions], fps)
+
+
+def join_clips(parts: list[dict], names, fps: float) -> ReferenceClips:
+    """``ReferenceClips`` of per-clip :func:`prepare_clip` arrays (so that they can be prepared in parallel).
+
+    Raises:
+        ValueError: a clip shorter than 2 frames.
+    """
+    for part, name in zip(parts, names):
         if part["body_pos"].shape[0] < 2:
-            raise ValueError(f"clip {m.name!r} is shorter than 2 frames at {fps} fps")
-        parts.append(part)
+            raise ValueError(f"clip {name!r} is shorter than 2 frames at {fps} fps")
     lengths = np.array([p["body_pos"].shape[0] for p in parts], dtype=np.int32)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)
     cat = {k: np.concatenate([p[k] for p in parts], 0).astype(np.float32) for k in parts[0]}
-    return ReferenceClips(**cat, clip_start=starts, clip_length=lengths, fps=float(fps), names=tuple(m.name for m in motions))
+    return ReferenceClips(**cat, clip_start=starts, clip_length=lengths, fps=float(fps), names=tuple(names))
