@@ -316,7 +316,7 @@ def test_help_lists_config_flags_with_their_docs(capsys):
                  "--ppo.learning-rate", "--ppo.actor-hidden", "--ppo.desired-kl", "--vae.epochs", "--vae.beta"):
         assert flag in text, flag
     assert "--env.seed" not in text and "--env.auto-reset" not in text
-    assert "Adam learning rate (the paper's 4e-5)" in text and "(default: 4e-05)" in text
+    assert "Adam learning rate (the paper's: 4e-5)" in text and "(default: 0.0001)" in text
 
 
 def test_building_the_parser_imports_no_torch_or_warp():

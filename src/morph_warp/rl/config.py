@@ -9,8 +9,8 @@ from dataclasses import dataclass
 class PPOConfig:
     """Proximal policy optimisation of a Gaussian policy with a fixed diagonal covariance (the paper's)."""
 
-    learning_rate: float = 4e-5
-    """Adam learning rate (the paper's 4e-5); the starting value when desired_kl is set"""
+    learning_rate: float = 1e-4
+    """Adam learning rate (the paper's: 4e-5); the starting value when desired_kl is set"""
     steps_per_env: int = 32
     """policy steps collected from every world per iteration (rollout length)"""
     epochs: int = 5
@@ -32,12 +32,15 @@ class PPOConfig:
     """hidden layer widths of the actor MLP (ELU activations)"""
     critic_hidden: tuple[int, ...] = (1024, 512)
     """hidden layer widths of the critic MLP (ELU activations)"""
-    action_std: float = 0.05
-    """fixed standard deviation of every action dimension (the paper's fixed diagonal Sigma), action units"""
-    desired_kl: float | None = 0.01
+    action_std: float = 0.1
+    """fixed standard deviation of every action dimension (the paper's fixed diagonal Sigma; the paper's value is 0.05),
+    action units. With 0.05 the first update's KL cut the adaptive lr to 1e-6 and episodes did not grow (H100, 2.3 min)"""
+    desired_kl: float | None = 0.03
     """when set, adapt the learning rate each minibatch to keep the policy KL near this value (None: fixed lr).
     With the fixed std 0.05 on 69 actions a fixed lr 4e-5 moved the policy by 8-12 nats per update (clip fraction 0.9)
-    in a 4-world CPU smoke run; rsl_rl's adaptive rule keeps it near 0.01"""
+    in a 4-world CPU smoke run, so the rate adapts (rsl_rl's rule). Side by side on the shared clips (H100, 2,048
+    worlds, 4 min): 0.01 held the lr near 2e-6 and 0.03 near 2e-5, with faster growth of episode length (21.8 vs 23.6
+    steps at iteration 180) and no instability in 266 iterations"""
     normalize_obs: bool = True
     """normalise observations with running mean and variance (clipped to +-5 standard deviations)"""
 
