@@ -1,0 +1,36 @@
+"""The bundled default policy (``assets/default_policy.pt``): it loads, fits the humanoid, its model card
+states its training progress, and ``morph-warp refine IN OUT`` uses it when no ``--checkpoint`` is given."""
+
+import json
+import re
+
+import numpy as np
+
+from morph_warp.assets import asset_path
+from morph_warp.pipeline.policy import DEFAULT_MODEL_CARD, bundled_checkpoint, load_policy
+
+from _cli import run_cli
+from _tiny import SAMPLE
+
+
+def test_bundled_policy_loads_and_its_card_matches_it():
+    path = bundled_checkpoint()
+    assert path is not None and path.stat().st_size < 8 * 2**20  # keep the repository small
+    policy = load_policy(path)
+    assert policy.iteration > 0 and policy.env_steps > 0
+    card = asset_path(DEFAULT_MODEL_CARD).read_text()
+    assert f"{policy.iteration} PPO iterations" in card
+    assert f"{policy.env_steps / 1e6:.1f} M env steps" in card
+    # no path of a development machine inside the shipped file
+    assert not re.search(rb"/(work|root|home|tmp)/|\.dev/", path.read_bytes())
+
+
+def test_refine_without_checkpoint_uses_the_bundled_policy(tmp_path):
+    out, report = tmp_path / "refined.npz", tmp_path / "report.json"
+    code, stdout, stderr = run_cli("refine", SAMPLE, str(out), "--json", str(report))
+    assert code == 0, stderr
+    settings = json.loads(report.read_text())["settings"]
+    assert str(bundled_checkpoint()) in json.dumps(settings)
+    with np.load(out) as z:
+        assert len(z.files) > 0
+    assert "IFR" in stdout
