@@ -18,9 +18,10 @@ Counts (``run_soak``): crashes (exceptions out of ``env.step``: must be 0), term
 terminations (the reward kernel's marker: all terms 0 and MPJPE = 2 x max_mpjpe_m), the injected
 faults and how many were caught, natural (not injected) non-finite resets and the worlds that had
 none, and — must be 0 — non-finite body states, observations or rewards *after* a step (a
-non-finite world must have been reset within its step). Also world-steps whose last solver
-substep overflowed MuJoCo Warp's per-world constraint or contact capacity (``njmax``/``nconmax``:
-constraints were dropped for that world; a lower bound, only the last of the substeps is seen).
+non-finite world must have been reset within its step). Also world-steps in which a solver substep
+overflowed MuJoCo Warp's per-world constraint or contact capacity (``njmax``/``nconmax``: constraints
+were dropped for that world; ``ImitationEnv.take_overflow_steps``). Records before 2026-12-14 counted
+the solver's sticky overflow bits, which stay set until the world's next reset: an overcount.
 Steps/s are world-steps per second of the whole loop.
 
 Isolation (``isolation_check``): three envs of the same settings and seed (hard-negative sampling
@@ -145,13 +146,13 @@ def run_soak(env, steps: int, action_scale: float = 3.0, fault_every: int = 0, s
     actions = torch.empty_like(env.actions)
     zeros = lambda dtype=torch.int64: torch.zeros(n, dtype=dtype, device=dev)  # noqa: E731
     terminated, truncated, nonfinite, caught = zeros(), zeros(), zeros(), zeros()
-    bad_state, bad_obs, overflow = zeros(), zeros(), zeros()
-    overflow_bits = wp.to_torch(env.worlds.solver.mjw_data.overflow)
+    bad_state, bad_obs = zeros(), zeros()
     clips = env.reference.clip_count
     term_by_clip = torch.zeros(clips, dtype=torch.int64, device=dev)
     nonfinite_by_clip = torch.zeros(clips, dtype=torch.int64, device=dev)
     crashes, injected, done_steps = [], 0, 0
     env.reset()
+    env.take_overflow_steps()
     wp.synchronize_device(env.device)
     t0 = time.perf_counter()
     for k in range(int(steps)):
@@ -177,7 +178,6 @@ def run_soak(env, steps: int, action_scale: float = 3.0, fault_every: int = 0, s
         nonfinite += marker
         if fault:
             caught[world] += marker[world]
-        overflow += overflow_bits != 0
         term_by_clip += torch.bincount(clip_before, weights=(env.terminated != 0).double(), minlength=clips).long()
         nonfinite_by_clip += torch.bincount(clip_before, weights=marker.double(), minlength=clips).long()
         bad_state += ~(_finite_rows(wp.to_torch(env.state.body_q), n) & _finite_rows(wp.to_torch(env.state.body_qd), n))
@@ -208,7 +208,7 @@ def run_soak(env, steps: int, action_scale: float = 3.0, fault_every: int = 0, s
         "worlds_always_finite": int((nonfinite_np - caught_np == 0).sum()),
         "nonfinite_state_after_step": int(bad_state.sum()),
         "nonfinite_obs_or_reward_after_step": int(bad_obs.sum()),
-        "constraint_overflow_world_steps": int(overflow.sum()),
+        "constraint_overflow_world_steps": env.take_overflow_steps(),
         "mean_episode_steps": done_steps * n / episodes if episodes else None,
         "terminations_by_clip": dict(zip(names, term_by_clip.cpu().tolist())),
         "nonfinite_resets_by_clip": dict(zip(names, nonfinite_by_clip.cpu().tolist())),

@@ -155,6 +155,20 @@ def reset_worlds_kernel(
 
 
 @wp.kernel
+def count_overflow_kernel(
+    # outputs
+    overflow: wp.array[wp.int32],
+    overflow_steps: wp.array[wp.int32],
+):
+    """Count a policy step in which MuJoCo Warp flagged any capacity overflow in world w (its sticky
+    ``Data.overflow`` bits), then clear the bits so the next step is judged afresh."""
+    w = wp.tid()
+    if overflow[w] != 0:
+        overflow_steps[w] = overflow_steps[w] + 1
+        overflow[w] = 0
+
+
+@wp.kernel
 def bump_seed_kernel(
     # outputs
     seed: wp.array[wp.int32],
@@ -202,3 +216,9 @@ def reset_state_numpy(frame, ref_q, ref_qd, root_com, coords, dofs, ref_lift=Non
     qd = qd.copy()
     qd[:, :3] = qd[:, :3] + np.cross(qd[:, 3:6], r)
     return q, qd
+
+
+def count_overflow_numpy(overflow, overflow_steps):
+    """(overflow bits after, steps after) of one ``count_overflow_kernel`` launch."""
+    hit = np.asarray(overflow) != 0
+    return np.zeros_like(overflow), np.asarray(overflow_steps) + hit.astype(np.asarray(overflow_steps).dtype)

@@ -158,3 +158,19 @@ def test_reset_hinge_rates_are_clipped(env):
     np.testing.assert_array_equal(qd[:, :lay.hinge_dof_start], raw[:, :lay.hinge_dof_start].astype(np.float32))
     inside = np.abs(raw[:, lay.hinge_dof_start:]) < limit
     np.testing.assert_array_equal(qd[:, lay.hinge_dof_start:][inside], raw[:, lay.hinge_dof_start:][inside].astype(np.float32))
+
+
+def test_solver_overflow_is_counted_not_printed(capfd):
+    """A constraint capacity far too small for the contacts (njmax 2) overflows every step; MuJoCo Warp's
+    per-world print is off and ``take_overflow_steps`` counts the world-steps instead, once."""
+    ref = build_reference([standing_clip(20)], 30.0)
+    small = ImitationEnv(ref, EnvConfig(world_count=2, random_start=False, hard_negative=False,
+                                        solver_options={"njmax": 2, "nconmax": 2}), device="cpu")
+    small.reset()
+    small.take_overflow_steps()
+    capfd.readouterr()
+    for _ in range(3):
+        small.step(torch.zeros_like(small.actions))
+    assert small.take_overflow_steps() == 6  # 2 worlds x 3 steps
+    assert small.take_overflow_steps() == 0
+    assert "overflow" not in capfd.readouterr().out

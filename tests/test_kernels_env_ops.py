@@ -187,3 +187,16 @@ def test_bump_seed_adds_one_per_launch():
     for _ in range(3):
         wp.launch(K.bump_seed_kernel, dim=1, outputs=[seed], device=DEV)
     np.testing.assert_array_equal(seed.numpy(), [44, 123])
+
+
+def test_count_overflow_matches_numpy_and_clears_the_bits():
+    rng = np.random.default_rng(7)
+    bits = (rng.integers(0, 2, size=N) * rng.integers(1, 1 << 10, size=N)).astype(np.int32)
+    bits[0], bits[1] = 0, 1 << 3
+    steps = rng.integers(0, 5, size=N).astype(np.int32)
+    b_arr, s_arr = _i32(bits), _i32(steps)
+    wp.launch(K.count_overflow_kernel, dim=N, inputs=[], outputs=[b_arr, s_arr], device=DEV)
+    want_bits, want_steps = K.count_overflow_numpy(bits, steps)
+    np.testing.assert_array_equal(b_arr.numpy(), want_bits)
+    np.testing.assert_array_equal(s_arr.numpy(), want_steps)
+    assert want_steps[0] == steps[0] and want_steps[1] == steps[1] + 1 and not want_bits.any()

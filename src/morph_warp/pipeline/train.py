@@ -10,7 +10,7 @@ Flow of :func:`train`:
 Outputs in ``out``: ``checkpoint.pt`` (every ``checkpoint_every`` iterations, on Ctrl-C/SIGTERM
 and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
 :mod:`morph_warp.pipeline.checkpoint`), ``history.jsonl`` (one JSON object per iteration, the
-runner's statistics plus ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
+runner's statistics plus ``overflow_world_steps`` (solver capacity overflows), ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
 hard-negative weights and ``elapsed_s``, and every ``eval_every`` iterations the ``eval/*`` keys of
 :func:`morph_warp.pipeline.evaluate.evaluate_clips`; continued on resume), and at the end ``curves.png`` and
 ``metrics.json`` (with the last evaluation's per-clip results in ``last_eval``). With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
@@ -232,7 +232,8 @@ def _fmt(v, spec: str) -> str:
 
 def format_progress(stats: dict, reward_names, target: int | None) -> str:
     """One progress line: iteration, env steps/s, each reward term (unweighted) and the total, success rate,
-    MPJPE, hard-negative weight spread (max/min), approx-KL, clip fraction, seconds since this run's start."""
+    MPJPE, hard-negative weight spread (max/min), approx-KL, clip fraction, seconds since this run's start, and
+    the world-steps whose solver capacity overflowed when there were any."""
     it = f"it {stats['iteration']}" + (f"/{target}" if target is not None else "")
     rewards = " ".join(f"{n} {_fmt(stats.get(f'reward/{n}'), '.3g')}" for n in (*reward_names, "total"))
     succ = stats.get("success_rate")
@@ -241,7 +242,8 @@ def format_progress(stats: dict, reward_names, target: int | None) -> str:
             f"success {succ} | mpjpe {_fmt(stats['mpjpe_mm'], '.1f')} mm | "
             f"hard-neg max/min {_fmt(stats['weight_spread'], '.3g')} | "
             f"kl {_fmt(stats.get('approx_kl'), '.2e')} | clipfrac {_fmt(stats.get('clip_fraction'), '.3f')} | "
-            f"{_fmt(stats.get('elapsed_s'), '.0f')} s")
+            f"{_fmt(stats.get('elapsed_s'), '.0f')} s"
+            + (f" | solver overflow in {stats['overflow_world_steps']:,} world-steps" if stats.get("overflow_world_steps") else ""))
 
 
 class _StopRequest:
@@ -428,6 +430,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
                 stats = ctx.reduce_stats(stats)
                 stats["env_steps"] = runner.env_steps
             env.update_hard_negative_weights()
+            stats["overflow_world_steps"] = ctx.sum_int(env.take_overflow_steps())
             w = env.weights
             stats["weight_min"], stats["weight_max"] = float(w.min()), float(w.max())
             stats["weight_spread"] = stats["weight_max"] / stats["weight_min"]

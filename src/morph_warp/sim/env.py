@@ -162,6 +162,9 @@ class ImitationEnv:
         self.device = wp.get_device(device)
         self.reference = reference
         self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options)
+        # MuJoCo Warp prints a line per world and substep on a constraint/contact capacity overflow (thousands a
+        # second in training); the env counts overflowed world-steps instead (take_overflow_steps)
+        self.worlds.solver.mjw_model.opt.warn_overflow = 0
         lay = self.worlds.layout
         self.layout = lay
         n, b, c = cfg.world_count, lay.body_count, reference.clip_count
@@ -207,6 +210,7 @@ class ImitationEnv:
         self._terminated = wp.zeros(n, dtype=wp.int32, device=d)
         self._truncated = wp.zeros(n, dtype=wp.int32, device=d)
         self._done = wp.zeros(n, dtype=wp.int32, device=d)
+        self._overflow_steps = wp.zeros(n, dtype=wp.int32, device=d)
         self._episode_return = wp.zeros(n, dtype=wp.float32, device=d)
         self._episode_length = wp.zeros(n, dtype=wp.int32, device=d)
         self._world_clip = wp.zeros(n, dtype=wp.int32, device=d)
@@ -244,6 +248,7 @@ class ImitationEnv:
         self.episode_return, self.episode_length = t(self._episode_return), t(self._episode_length)
         self.world_clip, self.frame, self.weights = t(self._world_clip), t(self._frame), t(self._weights)
         self.clip_ended, self.clip_failed = t(self._clip_ended), t(self._clip_failed)
+        self.overflow_steps = t(self._overflow_steps)
 
     @property
     def observation_size(self) -> int:
@@ -296,6 +301,8 @@ class ImitationEnv:
                           float(cfg.action_scale)],
                   outputs=[w.control.joint_target_q], device=d)
         self._physics()
+        wp.launch(env_ops.count_overflow_kernel, dim=n, inputs=[],
+                  outputs=[w.solver.mjw_data.overflow, self._overflow_steps], device=d)
         wp.launch(env_ops.advance_frame_kernel, dim=n, inputs=[self._clip_last], outputs=[self._frame], device=d)
         s = w.state_0
         imitation.launch_reward(
@@ -354,6 +361,14 @@ class ImitationEnv:
             self._reset_masked(wp.ones(self.world_count, dtype=wp.int32, device=self.device), sample=False)
             self._observe()
         return self.obs
+
+    def take_overflow_steps(self) -> int:
+        """World-steps since the last call in which the solver overflowed its per-world constraint or contact
+        capacity (``njmax``/``nconmax``; such a step dropped constraints, so its physics is unreliable); resets the count."""
+        with self._on_stream():
+            count = int(self.overflow_steps.sum())
+            self.overflow_steps.zero_()
+        return count
 
     def update_hard_negative_weights(self):
         """Move the clip weights towards the failure rates counted since the last call and clear the counts
