@@ -272,7 +272,8 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
     Returns:
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
         ``worlds`` (of the env), ``trajectory_frames`` (most frames x worlds of body transforms one
-        batch held on the device)}).
+        batch held on the device), ``overflow_world_steps`` (world-steps whose solver constraint or
+        contact capacity overflowed)}).
 
     Raises:
         InputError: the checkpoint's policy does not fit the environment's observations or actions.
@@ -299,7 +300,8 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         buffer_frames = max(buffer_frames, int(reference.clip_length[ids].max()) * worlds)  # _simulate_batch's buffer
         results += _simulate_batch(env, policy, clips, len(ids), record, progress)
     t2 = time.perf_counter()
-    return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1, "worlds": worlds, "trajectory_frames": buffer_frames}
+    return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1, "worlds": worlds, "trajectory_frames": buffer_frames,
+                     "overflow_world_steps": env.take_overflow_steps()}
 
 
 # ----------------------------------------------------------------------------------- selection, metrics
@@ -466,6 +468,10 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
             lambda count: report("simulate", count), warn or batching.warn_stderr)
         if split:
             simulated = chunks.stitch_all(simulated, units, reference)
+        overflow = int(sim_info.get("overflow_world_steps", 0))
+        if overflow:
+            (warn or batching.warn_stderr)(f"warning: the solver's per-world constraint capacity overflowed in {overflow:,} "
+                                           "world-steps; those steps dropped contacts or constraints")
         t2 = time.perf_counter()
         clips = pool.map(
             select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
@@ -475,6 +481,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
                "metrics_s": t3 - t2, "total_s": t3 - t0}
     chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
+             "overflow_world_steps": int(sim_info.get("overflow_world_steps", 0)),
              "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries}
     return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
                         timings=timings, stats=stats,
