@@ -39,6 +39,10 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=8, help="processes generating the clips (default 8)")
     ap.add_argument("--refine-workers", type=int, default=None,
                     help="processes for refine's per-clip host stages (default: refine's own, min(CPUs, 8))")
+    ap.add_argument("--chunk-seconds", type=float, default=20.0,
+                    help="refine's --chunk-seconds (default 20: 10 s clips run whole). Shorter chunks put more worlds in "
+                         "parallel (give --batch >= the chunk count) and take fewer sequential steps: the simulation is latency-bound at 1,000 worlds")
+    ap.add_argument("--chunk-overlap-seconds", type=float, default=2.0, help="refine's --chunk-overlap-seconds (default 2)")
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args(argv)
 
@@ -56,14 +60,17 @@ def main(argv=None) -> int:
     motion_s = sum(m.duration for m in motions)
     refine_motions(motions[:8], policy, device=args.device, batch=8)  # compile, capture
     t0 = time.perf_counter()
-    result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers)
+    result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers,
+                            chunk_s=args.chunk_seconds, chunk_overlap_s=args.chunk_overlap_seconds)
     wall = time.perf_counter() - t0
     tm = result.timings
     summary = result.summary()
-    procs = result.stats["workers"]
-    rows = [(f"prepare ({procs} processes)", tm["prepare_s"]), ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
-            (f"metrics + selection ({procs} processes)", tm["metrics_s"]), ("whole refine call", wall)]
-    print(f"{len(motions)} clips, {motion_s:.0f} s of motion, batch {args.batch}, {_report.card_name(args.device)}")
+    workers = result.stats["workers"]
+    host = f"{workers} process" + ("es" if workers > 1 else "")
+    rows = [(f"prepare ({host})", tm["prepare_s"]), ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
+            (f"metrics + selection ({host})", tm["metrics_s"]), ("whole refine call", wall)]
+    print(f"{len(motions)} clips, {motion_s:.0f} s of motion, {result.stats['units']} simulated units in "
+          f"{result.stats['worlds']} worlds (batch {args.batch}), {_report.card_name(args.device)}")
     print(_report.format_table(["stage", "seconds", "x real time"],
                                [[name, s, f"{motion_s / s:,.0f}" if s > 0 else "-"] for name, s in rows]))
     sim_factor, total_factor = motion_s / tm["simulate_s"], motion_s / wall
@@ -71,7 +78,8 @@ def main(argv=None) -> int:
           f"(target >= {TARGET_FACTOR:,.0f}x); IFR {summary.get('ifr')}")
     _report.write_result(args.name, {
         "benchmark": "refine_speed", **_report.environment(args.device), "clips": len(motions), "motion_s": motion_s,
-        "batch": args.batch, "refine_workers": procs, "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
+        "batch": args.batch, "refine_workers": result.stats["workers"], "chunk_s": args.chunk_seconds,
+        "chunk_overlap_s": args.chunk_overlap_seconds, "units": result.stats["units"], "worlds": result.stats["worlds"], "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
         "summary": summary})
     return 0
