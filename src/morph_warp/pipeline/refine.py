@@ -273,7 +273,8 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
         ``worlds`` (of the env), ``trajectory_frames`` (most frames x worlds of body transforms one
         batch held on the device), ``overflow_world_steps`` (world-steps whose solver constraint or
-        contact capacity overflowed)}).
+        contact capacity overflowed, over every world of the env: spare worlds and worlds held at their
+        clip's end count too)}).
 
     Raises:
         InputError: the checkpoint's policy does not fit the environment's observations or actions.
@@ -353,7 +354,7 @@ def _metrics_or_none(motion, device: str = "cpu") -> dict | None:
     return motion_metrics(motion, device=device) if motion.frame_count >= MIN_FRAMES else None
 
 
-def prepare_clip(motion, max_tilt_deg: float, control_hz: float, metric_device: str = "cpu"):
+def prepare_input(motion, max_tilt_deg: float, control_hz: float, metric_device: str = "cpu"):
     """(preprocessed motion, its reference arrays at ``control_hz`` (``sim.reference.prepare_clip``), input
     metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``)."""
     from morph_warp.metrics import motion_metrics
@@ -452,8 +453,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         raise InputError("--workers", str(err)) from None
     with clip_workers.ClipPool(procs) as pool:
         t0 = time.perf_counter()
-        done = pool.map(prepare_clip, [(m, policy.max_tilt_deg, control_hz, metrics_on) for m in motions],
-                        lambda: report("prepare", 1))
+        done = pool.map(prepare_input, [(m, policy.max_tilt_deg, control_hz, metrics_on) for m in motions],
+                         lambda: report("prepare", 1))
         prepared, parts, before = ([d[i] for d in done] for i in range(3))
         try:
             reference = join_clips(parts, [p.name for p in prepared], control_hz)
