@@ -184,7 +184,31 @@ def test_external_generator_through_command_templates(tmp_path):
     np.testing.assert_allclose(after[..., 2] - before[..., 2], 0.01, atol=1e-5)
 
 
+def test_control_arm_is_the_same_finetuning_without_refinement(loop_run, tmp_path):
+    """With --tau 0 no refined clip is selected, so the selected set is the samples as generated: the control
+    generator (fine-tuned on the unrefined samples) must then equal the round's fine-tuned generator."""
+    from morph_warp.generator.builtin import BuiltinGenerator
+    from morph_warp.motion.formats.refined import read_refined
+
+    d = tmp_path / "run"
+    code, out, err = _run(*_loop_args(d, "--rounds", "1", "--generator", str(loop_run["generator"]), "--tau", "0",
+                                      "--control"))
+    assert code == 0, err
+    rd = d / "round_1"
+    assert len(read_refined(rd / "heldout_control.npz").clips) == HELDOUT
+    assert (rd / "heldout_control.json").is_file()
+    main, control = BuiltinGenerator.load(rd / "generator.pt"), BuiltinGenerator.load(rd / "generator_control.pt")
+    assert [h["stage"] for h in control.history] == ["pretrain", "finetune"]
+    for a, b in zip(main.model.parameters(), control.model.parameters()):
+        assert np.array_equal(a.detach().numpy(), b.detach().numpy())
+    row = json.loads((rd / "round.json").read_text())
+    assert row["heldout_control"]["generator"] == row["heldout_after"]["generator"]
+    assert row["heldout_control"]["ifr"] == 1.0
+    assert "control" in out
+
+
 @pytest.mark.parametrize("extra, problem", [
+    (["--control", "--generator-cmd", "python s.py {prompts} {out}"], "--control: needs the built-in generator"),
     (["--finetune-cmd", "python t.py {data}"], "--finetune-cmd: needs --generator-cmd"),
     (["--refiner-iterations", "0"], "needs --refiner-init"),
     (["--generator-cmd", "python s.py {prompts}"], "--generator-cmd: the command needs {out}"),

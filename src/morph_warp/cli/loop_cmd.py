@@ -73,7 +73,7 @@ def format_rounds(summary: dict) -> str:
              + ["MPJPE mm", "IFR"])
     rows = []
     for r in summary["rounds"]:
-        for label, key in (("input", "heldout_before"), ("fine-tuned", "heldout_after")):
+        for label, key in (("input", "heldout_before"), ("fine-tuned", "heldout_after"), ("control", "heldout_control")):
             ev = r.get(key)
             if not ev:
                 continue

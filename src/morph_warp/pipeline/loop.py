@@ -100,6 +100,8 @@ class LoopConfig:
     """what the generator is fine-tuned on: selected (the paper: refined motion where accepted, else the input) or accepted (only the accepted refined motions)"""
     tau: float = 0.5
     """imitation selection threshold: MPJPE between input and refined motion, metres"""
+    control: bool = False
+    """built-in generator only: each round also fine-tunes a copy of its input generator on the same samples unrefined (self-training without the refiner) and measures it on the held-out prompts with the same refiner (round_k/generator_control.pt, heldout_control.npz/.json; the row's heldout_control), which tells what the refinement adds to fine-tuning on one's own samples"""
     batch: int = 256
     """clips refined in parallel worlds"""
     sample_batch: int = 256
@@ -135,6 +137,8 @@ def check(cfg: LoopConfig) -> None:
         raise InputError("--seed", f"must be >= 0, got {cfg.seed}")
     if not (math.isfinite(cfg.tau) and cfg.tau >= 0):
         raise InputError("--tau", f"must be a number >= 0, got {cfg.tau}")
+    if cfg.control and cfg.generator_cmd is not None:
+        raise InputError("--control", "needs the built-in generator (an external one is fine-tuned by its own command)")
     if cfg.finetune_set not in FINETUNE_SETS:
         raise InputError("--finetune-set", f"expected {' or '.join(FINETUNE_SETS)}, got {cfg.finetune_set!r}")
     if cfg.refiner_iterations is None and cfg.refiner_minutes is None:
@@ -362,11 +366,12 @@ def _end_of_round(row: dict) -> dict | None:
 def series(rows: list[dict]) -> dict:
     """Per-round curves of the plot, each ``(xs, ys)`` with x the round.
 
-    Returns ``{"generator": {metric: ...}, "refined": {metric: ...}, "mpjpe_mm": {"accepted", "all"},
-    "ifr": {"before", "after"}}``: "generator" is the held-out samples' own metrics of the generator
+    Returns ``{"generator": {metric: ...}, "refined": {metric: ...}, "control": {metric: ...},
+    "mpjpe_mm": {"accepted", "all"}, "ifr": {"before", "after", "control"}}``: "generator" is the held-out samples' own metrics of the generator
     at the end of each round (x = 0: the initial generator), "refined" those samples after refinement
     with the round's refiner, MPJPE the refinement's (over the accepted clips and over all), and IFR
-    of refining the round's input generator ("before") and its fine-tuned one ("after").
+    of refining the round's input generator ("before") and its fine-tuned one ("after"); "control" the
+    held-out samples of the ``--control`` generator (empty without it).
     """
     out = {"generator": {}, "refined": {}}
     for key, _ in TABLE_METRICS:
@@ -378,7 +383,11 @@ def series(rows: list[dict]) -> dict:
     for name, field_name in (("accepted", "mpjpe_mm"), ("all", "mpjpe_mm_all")):
         pts = [(r["round"], _end_of_round(r).get(field_name)) for r in rows if _end_of_round(r)]
         out.setdefault("mpjpe_mm", {})[name] = ([p[0] for p in pts], [p[1] for p in pts])
-    for name in ("before", "after"):
+    out["control"] = {}
+    for key, _ in TABLE_METRICS:
+        pts = [(r["round"], r["heldout_control"]["generator"].get(key)) for r in rows if r.get("heldout_control")]
+        out["control"][key] = ([p[0] for p in pts], [p[1] for p in pts])
+    for name in ("before", "after", "control"):
         pts = [(r["round"], r[f"heldout_{name}"].get("ifr")) for r in rows if r.get(f"heldout_{name}")]
         out.setdefault("ifr", {})[name] = ([p[0] for p in pts], [p[1] for p in pts])
     return out
@@ -406,12 +415,14 @@ def plot_rounds(rows: list[dict], path) -> Path:
     for ax, (key, title) in zip(axes, TABLE_METRICS):
         draw(ax, *data["generator"][key], "generator's samples (round 0: initial)", "o-")
         draw(ax, *data["refined"][key], "after refinement (round's refiner)", "s--")
+        draw(ax, *data["control"][key], "control: fine-tuned on unrefined samples", "^:")
         ax.set_title(f"{title}, held-out prompts, end of round", fontsize="medium")
     draw(axes[4], *data["mpjpe_mm"]["accepted"], "accepted clips", "o-")
     draw(axes[4], *data["mpjpe_mm"]["all"], "all clips", "s--")
     axes[4].set_title("MPJPE mm, input vs refined (end-of-round generator)", fontsize="medium")
     draw(axes[5], *data["ifr"]["before"], "round's input generator", "s--")
     draw(axes[5], *data["ifr"]["after"], "fine-tuned generator", "o-")
+    draw(axes[5], *data["ifr"]["control"], "control (fine-tuned on unrefined samples)", "^:")
     axes[5].set_title("IFR (share of held-out clips rejected)", fontsize="medium")
     for ax in axes:
         ax.set_xlabel("round")
@@ -525,6 +536,23 @@ def _round_samples(cfg: LoopConfig, k: int, rd: Path, generator, log) -> tuple[l
     return samples, path
 
 
+def _control_arm(cfg: LoopConfig, k: int, rd: Path, input_model, samples: list, heldout: list[str], policy, log):
+    """The control of round k (``--control``): a copy of the round's input generator fine-tuned with the same
+    settings on its own samples as generated (no refinement, no selection), written to
+    rd/generator_control.pt; its held-out samples refined by the round's policy (rd/heldout_control.*)."""
+    import dataclasses
+
+    from morph_warp.generator.finetune import finetune
+
+    control = input_model.copy()
+    finetune(control, list(samples), dataclasses.replace(cfg.finetune, seed=cfg.seed + k), log=log)
+    control.save(rd / "generator_control.pt")
+    heldout_ctl = _sample(control, heldout, cfg.seed + _HELDOUT_SEED, "heldout_", cfg)
+    part = _refine(cfg, policy, heldout_ctl, log, f"round {k} held-out (control: fine-tuned on unrefined samples)")
+    _write_refined(part, rd / "heldout_control.npz", rd / "heldout_control.json")
+    return part
+
+
 def _run_round(cfg: LoopConfig, k: int, gens: _Generators, heldout: list[str], log) -> dict:
     """Round k (module docstring); returns its row (also written to round_k/round.json)."""
     from morph_warp.pipeline.policy import load_policy
@@ -552,8 +580,14 @@ def _run_round(cfg: LoopConfig, k: int, gens: _Generators, heldout: list[str], l
         pairs = train_part.selected_motions()
     else:
         pairs = [c.refined_motion() for c in train_part.clips if c.accepted]
+    input_model = gens.model
     finetune_record = gens.finetune(k, rd, pairs, log)
     times["finetune_s"] = time.perf_counter() - t
+    control_part = None
+    if cfg.control:
+        t = time.perf_counter()
+        control_part = _control_arm(cfg, k, rd, input_model, samples, heldout, policy, log)
+        times["control_s"] = time.perf_counter() - t
     t = time.perf_counter()
     after_part = None
     if finetune_record is not None and finetune_record.get("clips"):
@@ -566,7 +600,8 @@ def _run_round(cfg: LoopConfig, k: int, gens: _Generators, heldout: list[str], l
            "generator_round": None if gens.builtin else gens.round, "refiner": refiner,
            "train_refine": train_part.summary(), "finetune": finetune_record, "finetune_set": cfg.finetune_set,
            "finetune_pairs": len(pairs), "heldout_before": evaluation(before_part),
-           "heldout_after": evaluation(after_part) if after_part is not None else None, "timings": times}
+           "heldout_after": evaluation(after_part) if after_part is not None else None,
+           "heldout_control": evaluation(control_part) if control_part is not None else None, "timings": times}
     write_json(rd / ROUND_JSON, row)
     return json.loads((rd / ROUND_JSON).read_text())
 
