@@ -1,6 +1,7 @@
 """Slim a training checkpoint into a policy file for refinement (e.g. the bundled default).
 
-    python scripts/export_policy.py RUN/checkpoint.pt assets/default_policy.pt
+    python scripts/export_policy.py RUN/checkpoint.pt assets/default_policy.pt --rename runs/main=RUN --rename .dev/data/=data/
+
 
 Keeps what refinement reads: the actor's weights, the observation normaliser, the configs, the
 versions and the hard-negative weights (a record of which clips were hard). Drops the optimiser state,
@@ -18,8 +19,26 @@ import torch
 from morph_warp.atomic import atomic_path
 
 
-def export(src: Path, dst: Path) -> dict:
+def rename_prefixes(value, renames: list[tuple[str, str]]):
+    """``value`` (nested dicts, lists, strings) with every string starting with an OLD prefix of ``renames``
+    starting with its NEW one instead (the first match; other values unchanged)."""
+    if isinstance(value, dict):
+        return {k: rename_prefixes(v, renames) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(rename_prefixes(v, renames) for v in value)
+    if isinstance(value, str):
+        for old, new in renames:
+            if value.startswith(old):
+                return new + value[len(old):]
+    return value
+
+
+def export(src: Path, dst: Path, renames: list[tuple[str, str]] = ()) -> dict:
+    """Write the slim policy file of checkpoint ``src`` to ``dst`` (atomically); ``renames`` (OLD, NEW) path
+    prefixes are rewritten in the recorded run config (its motion paths and output directory), so that a
+    shipped file names no directory of the machine it was trained on."""
     ckpt = torch.load(src, map_location="cpu", weights_only=True)
+    ckpt["config"] = rename_prefixes(ckpt.get("config", {}), list(renames))
     ppo = ckpt["runner"]["ppo"]
     ppo.pop("optimizer", None)
     ppo["actor_critic"] = {k: v for k, v in ppo["actor_critic"].items() if not k.startswith("critic.")}
@@ -35,8 +54,16 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("checkpoint", type=Path, help="a checkpoint.pt written by morph-warp train")
     p.add_argument("out", type=Path, help="where to write the policy file")
+    p.add_argument("--rename", action="append", default=[], metavar="OLD=NEW",
+                   help="rewrite paths starting with OLD to start with NEW in the recorded run config (repeatable)")
     args = p.parse_args()
-    ckpt = export(args.checkpoint, args.out)
+    renames = []
+    for item in args.rename:
+        old, sep, new = item.partition("=")
+        if not sep or not old:
+            p.error(f"--rename wants OLD=NEW, got {item!r}")
+        renames.append((old, new))
+    ckpt = export(args.checkpoint, args.out, renames)
     print(f"wrote {args.out} ({args.out.stat().st_size / 2**20:.1f} MiB, iteration {ckpt.get('iteration')})")
     return 0
 

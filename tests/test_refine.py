@@ -426,8 +426,13 @@ def test_exported_policy_file_loads_the_same_policy(files, tmp_path):
     spec = importlib.util.spec_from_file_location("export_policy", Path(__file__).parents[1] / "scripts" / "export_policy.py")
     export_policy = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(export_policy)
-    export_policy.export(files["checkpoint"], tmp_path / "slim.pt")  # what the bundled default goes through
+    source_config = torch.load(files["checkpoint"], map_location="cpu", weights_only=True)["config"]
+    prefix = str(Path(source_config["out"]).parent)
+    # what the bundled default goes through
+    export_policy.export(files["checkpoint"], tmp_path / "slim.pt", [(prefix, "RUNS")])
     slim_data = torch.load(tmp_path / "slim.pt", map_location="cpu", weights_only=True)
+    assert slim_data["config"]["out"] == "RUNS" + source_config["out"][len(prefix):]
+    assert slim_data["config"]["ppo"] == source_config["ppo"]
     assert "optimizer" not in slim_data["runner"]["ppo"] and "vae" not in slim_data
     assert not any(k.startswith("critic.") for k in slim_data["runner"]["ppo"]["actor_critic"])
     assert (tmp_path / "slim.pt").stat().st_size < 0.5 * Path(files["checkpoint"]).stat().st_size
