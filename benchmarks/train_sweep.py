@@ -16,7 +16,8 @@ evaluation (every clip from frame 0 with the mean action; ``eval_every``) at or 
 config is the one with the most clips completed in its last evaluation up to ``common_iteration``,
 then the lowest evaluation MPJPE (without evaluations: highest success rate, then episode length;
 the training statistics depend on the action noise, the evaluation does not). It is printed and
-written to ``RUNS/best.txt``; the table goes to ``benchmarks/results/<--name>.json``.
+written to ``RUNS/best.txt``; the table goes to ``benchmarks/results/<--name>.json``, with each run's
+per-clip result of its last evaluation (which clips were imitated to the end).
 ``--resume`` continues every run that has a checkpoint for ``--minutes`` more (sweeps longer than
 one device call).
 """
@@ -61,6 +62,16 @@ def window_means(rows: list[dict], upto: int, n: int = 10) -> dict:
         out[k] = float(evals[-1][k]) if evals else None
     out["eval_iteration"] = int(evals[-1]["iteration"]) if evals else None
     return out
+
+
+def last_eval_per_clip(path: Path) -> dict | None:
+    """{clip name: [completed 0/1, MPJPE mm]} of the run's last evaluation (its metrics.json, written at the
+    end of a run, Ctrl-C included), so that the results file tells which clips were imitated; None without it."""
+    try:
+        last = json.loads(path.read_text()).get("last_eval") or {}
+    except (OSError, json.JSONDecodeError):
+        return None
+    return last.get("eval/per_clip")
 
 
 def pick_best(summary: dict) -> str:
@@ -127,7 +138,8 @@ def main(argv=None) -> int:
         last = int(rows[-1]["iteration"]) if rows else 0
         summary[name] = {"flags": shlex.join(configs[name]), "exit_code": codes[name], "iterations": last,
                          "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
-                         "at_common": window_means(rows, common), "at_end": window_means(rows, last)}
+                         "at_common": window_means(rows, common), "at_end": window_means(rows, last),
+                         "last_eval_per_clip": last_eval_per_clip(args.out / name / "metrics.json")}
     best = pick_best(summary) if common else None
     if best:
         (args.out / "best.txt").write_text(best + "\n")
