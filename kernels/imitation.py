@@ -165,6 +165,7 @@ def imitation_reward_kernel(
     max_mpjpe: float,
     max_speed: float,
     max_angvel: float,
+    max_body_error: float,
     # outputs
     terms: wp.array2d[float],
     mpjpe: wp.array[float],
@@ -179,6 +180,7 @@ def imitation_reward_kernel(
     e_vel = float(0.0)
     e_ang = float(0.0)
     err = float(0.0)
+    err_max = float(0.0)
     finite = int(1)
     for b in range(B):
         p, q, v, om = body_state(body_q, body_qd, body_com, w * B + b)
@@ -192,6 +194,7 @@ def imitation_reward_kernel(
         e_vel += wp.dot(dv, dv)
         e_ang += wp.dot(dw, dw)
         err += wp.length(dp)
+        err_max = wp.max(err_max, wp.length(dp))
         if not (wp.isfinite(p) and wp.isfinite(v) and wp.isfinite(om)):
             finite = 0
         elif wp.length(v) > max_speed or wp.length(om) > max_angvel:
@@ -221,7 +224,7 @@ def imitation_reward_kernel(
         terms[w, 3] = wp.exp(-k_angvel * e_ang / (3.0 * fb))
         terms[w, 4] = -power
         mpjpe[w] = m
-        terminated[w] = wp.where(m > max_mpjpe, 1, 0)
+        terminated[w] = wp.where(m > max_mpjpe or err_max > max_body_error, 1, 0)
     truncated[w] = wp.where(terminated[w] == 0 and f >= clip_last[w], 1, 0)
 
 
@@ -247,8 +250,11 @@ def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_co
 
 
 def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body_count, layout, gains, max_mpjpe, out, device=None,
-                  max_speed=1.0e30, max_angvel=1.0e30):
+                  max_speed=1.0e30, max_angvel=1.0e30, max_body_error=1.0e30):
     """Reward terms, MPJPE, termination and truncation of all worlds.
+
+    A world is terminated when its MPJPE (mean body position error, m) exceeds ``max_mpjpe`` or the
+    error of any one body exceeds ``max_body_error`` (m).
 
     A world with a non-finite state, or a body faster than ``max_speed`` (m/s, centre-of-mass
     speed) or spinning faster than ``max_angvel`` (rad/s), gets zero terms, MPJPE 2 x max_mpjpe
@@ -269,7 +275,7 @@ def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body
         dim=n,
         inputs=[body_q, body_qd, body_com, *joints, dof_ke, dof_kd, *ref, frame, clip_last, body_count, *layout,
                 float(k_rot), float(k_pos), float(k_vel), float(k_angvel), float(max_mpjpe),
-                float(max_speed), float(max_angvel)],
+                float(max_speed), float(max_angvel), float(max_body_error)],
         outputs=list(out),
         device=device,
     )
@@ -321,7 +327,7 @@ def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
 
 
 def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, layout, gains, max_mpjpe,
-                 max_speed=np.inf, max_angvel=np.inf):
+                 max_speed=np.inf, max_angvel=np.inf, max_body_error=np.inf):
     """numpy twin of ``imitation_reward_kernel`` -> (terms (N,5), mpjpe (N,), terminated, truncated)."""
     n = frame.shape[0]
     cpw, dpw, hc, hd = layout
@@ -341,8 +347,9 @@ def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, la
         np.exp(-k_ang * np.mean((rang[frame] - om) ** 2, (-1, -2))),
         -np.sum(np.abs(tau * jqd), -1),
     ], -1)
-    mpjpe = np.mean(np.linalg.norm(rpos[frame] - p, axis=-1), -1)
-    terminated = (mpjpe > max_mpjpe).astype(np.int32)
+    body_error = np.linalg.norm(rpos[frame] - p, axis=-1)
+    mpjpe = np.mean(body_error, -1)
+    terminated = ((mpjpe > max_mpjpe) | (body_error.max(-1) > max_body_error)).astype(np.int32)
     # a world with a non-finite or exploded state gets zero terms, MPJPE 2 x max and is terminated
     bad = ~(np.isfinite(p).all((-1, -2)) & np.isfinite(v).all((-1, -2)) & np.isfinite(om).all((-1, -2)) & np.isfinite(terms[:, 4]))
     with np.errstate(invalid="ignore"):

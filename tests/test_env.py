@@ -174,3 +174,27 @@ def test_solver_overflow_is_counted_not_printed(capfd):
     assert small.take_overflow_steps() == 6  # 2 worlds x 3 steps
     assert small.take_overflow_steps() == 0
     assert "overflow" not in capfd.readouterr().out
+
+
+def test_a_bound_on_the_worst_body_terminates_what_the_mean_lets_run():
+    """An arm that swings away at frame 10 keeps the mean body error (MPJPE) far under max_mpjpe_m, so the
+    episode runs on; with max_body_error_m the world is terminated when the hand's error passes the bound."""
+    clip = standing_clip()
+    clip.rotations[10:, 16] = quat.from_axis_angle(np.array([0.0, 0.0, np.deg2rad(80.0)]))  # left shoulder about +Z
+    _, clip.joints = forward_kinematics(clip.rotations, clip.root_translation)
+    reference = build_reference([clip], 30.0)
+    ended = {}
+    for bound in (None, 0.2):
+        e = ImitationEnv(reference, EnvConfig(world_count=1, random_start=False, hard_negative=False, max_body_error_m=bound),
+                         device="cpu")
+        e.reset()
+        worst_mean, ended[bound] = 0.0, None
+        for step in range(20):
+            e.step(torch.zeros(1, 69))
+            worst_mean = max(worst_mean, float(e.mpjpe[0]))
+            if int(e.terminated[0]):
+                ended[bound] = step
+                break
+        assert worst_mean < 0.2
+    assert ended[None] is None
+    assert ended[0.2] is not None and 8 <= ended[0.2] <= 11

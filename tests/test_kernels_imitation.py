@@ -106,3 +106,32 @@ def test_reward_terminates_exploded_worlds_like_numpy(data):
     assert term[1] == 1 and term[4] == 1 and (terms[[1, 4]] == 0).all() and mpjpe[1] == mpjpe[4] == 20.0
     others = [0, 2, 3, 5, 6]
     assert (term[others] == 0).all(), "max_mpjpe 10 m: no other world terminates"
+
+
+def test_reward_terminates_on_the_worst_body_like_numpy(data):
+    """With ``max_body_error`` a world is terminated when any one body is farther than it from its reference,
+    although its mean error (MPJPE) is under ``max_mpjpe``; terms and MPJPE are unchanged."""
+    a = _wp(data)
+    gains = (0.3, 100.0, 0.1, 0.1)
+    joints = tuple(wp.array(j) for j in data["joints"])
+    body_error = np.linalg.norm(
+        np.asarray(data["ref"][0]).reshape(F, B, 3)[data["frame"]] - data["body_q"].reshape(N, B, 7)[..., :3], axis=-1)
+    limit = float(np.median(body_error.max(-1)))  # about half of the worlds have a body beyond it
+    results = []
+    for bound in (1.0e30, limit):
+        out = (wp.zeros((N, 5), dtype=wp.float32), wp.zeros(N, dtype=wp.float32), wp.zeros(N, dtype=wp.int32), wp.zeros(N, dtype=wp.int32))
+        K.launch_reward(a["body_q"], a["body_qd"], a["body_com"], joints, a["ref"], a["frame"], a["clip_last"], B,
+                        (CPW, DPW, HC, HD), (wp.array(data["ke"]), wp.array(data["kd"]), *gains), 10.0, out,
+                        max_body_error=bound)
+        expect = K.reward_numpy(data["body_q"], data["body_qd"], data["body_com"], data["joints"], data["ref"], data["frame"],
+                                data["clip_last"], B, (CPW, DPW, HC, HD), (data["ke"], data["kd"], *gains), 10.0,
+                                max_body_error=bound)
+        np.testing.assert_allclose(out[0].numpy(), expect[0], rtol=2e-4, atol=1e-5)
+        np.testing.assert_allclose(out[1].numpy(), expect[1], rtol=1e-5)
+        np.testing.assert_array_equal(out[2].numpy(), expect[2])
+        np.testing.assert_array_equal(out[3].numpy(), expect[3])
+        results.append(out[2].numpy())
+    off, on = results
+    assert not off.any(), "max_mpjpe 10 m and no body bound: nothing terminates"
+    np.testing.assert_array_equal(on, (body_error.max(-1) > limit).astype(np.int32))
+    assert 0 < on.sum() < N

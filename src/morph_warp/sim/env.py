@@ -41,6 +41,9 @@ class EnvConfig:
     """radians per unit action in residual mode"""
     max_mpjpe_m: float = 0.5
     """early termination when the mean body position error exceeds this (metres)"""
+    max_body_error_m: float | None = None
+    """early termination also when any one body is farther than this from its reference (metres; none: off). At the
+    mean's 0.5 m a half-fallen humanoid runs on; a bound on the worst body ends such episodes sooner (untested on a GPU)"""
     max_body_speed: float = 50.0
     """a world with a body centre of mass faster than this (m/s) has exploded: it is terminated like a non-finite state.
     Such worlds (finite but absurd velocities) otherwise stay alive while their positions are near the reference and
@@ -311,7 +314,8 @@ class ImitationEnv:
             (lay.joint_coord_count, lay.joint_dof_count, lay.hinge_coord_start, lay.hinge_dof_start),
             (w.model.joint_target_ke, w.model.joint_target_kd, cfg.k_rot, cfg.k_pos, cfg.k_vel, cfg.k_angvel),
             cfg.max_mpjpe_m, (self._terms, self._mpjpe, self._terminated, self._truncated), device=d,
-            max_speed=cfg.max_body_speed, max_angvel=cfg.max_body_angvel)
+            max_speed=cfg.max_body_speed, max_angvel=cfg.max_body_angvel,
+            max_body_error=1.0e30 if cfg.max_body_error_m is None else cfg.max_body_error_m)
         wp.launch(env_ops.combine_reward_kernel, dim=n,
                   inputs=[self._terms, self._term_weights, self._terminated, self._truncated,
                           imitation.REWARD_TERMS.index("energy"), float(cfg.energy_clip_w), int(cfg.energy_grace_steps)],
