@@ -193,8 +193,9 @@ def imitation_reward_kernel(
         e_pos += wp.dot(dp, dp)
         e_vel += wp.dot(dv, dv)
         e_ang += wp.dot(dw, dw)
-        err += wp.length(dp)
-        err_max = wp.max(err_max, wp.length(dp))
+        body_err = wp.length(dp)
+        err += body_err
+        err_max = wp.max(err_max, body_err)
         if not (wp.isfinite(p) and wp.isfinite(v) and wp.isfinite(om)):
             finite = 0
         elif wp.length(v) > max_speed or wp.length(om) > max_angvel:

@@ -2,7 +2,6 @@
 
     python scripts/export_policy.py RUN/checkpoint.pt assets/default_policy.pt --rename runs/main=RUN --rename .dev/data/=data/
 
-
 Keeps what refinement reads: the actor's weights, the observation normaliser, the configs, the
 versions and the hard-negative weights (a record of which clips were hard). Drops the optimiser state,
 the critic, the Motion VAE and the torch RNG state (about 85% of a checkpoint), so the file cannot
@@ -38,7 +37,8 @@ def export(src: Path, dst: Path, renames: list[tuple[str, str]] = ()) -> dict:
     prefixes are rewritten in the recorded run config (its motion paths and output directory), so that a
     shipped file names no directory of the machine it was trained on."""
     ckpt = torch.load(src, map_location="cpu", weights_only=True)
-    ckpt["config"] = rename_prefixes(ckpt.get("config", {}), list(renames))
+    if "config" in ckpt:
+        ckpt["config"] = rename_prefixes(ckpt["config"], list(renames))
     ppo = ckpt["runner"]["ppo"]
     ppo.pop("optimizer", None)
     ppo["actor_critic"] = {k: v for k, v in ppo["actor_critic"].items() if not k.startswith("critic.")}

@@ -373,20 +373,18 @@ def series(rows: list[dict]) -> dict:
     of refining the round's input generator ("before") and its fine-tuned one ("after"); "control" the
     held-out samples of the ``--control`` generator (empty without it).
     """
-    out = {"generator": {}, "refined": {}}
+    out = {"generator": {}, "refined": {}, "control": {}}
     for key, _ in TABLE_METRICS:
         pts = [(0, rows[0]["heldout_before"]["generator"].get(key))] if rows and rows[0].get("heldout_before") else []
         pts += [(r["round"], _end_of_round(r)["generator"].get(key)) for r in rows if _end_of_round(r)]
         out["generator"][key] = ([p[0] for p in pts], [p[1] for p in pts])
         pts = [(r["round"], _end_of_round(r)["refined"].get(key)) for r in rows if _end_of_round(r)]
         out["refined"][key] = ([p[0] for p in pts], [p[1] for p in pts])
+        pts = [(r["round"], r["heldout_control"]["generator"].get(key)) for r in rows if r.get("heldout_control")]
+        out["control"][key] = ([p[0] for p in pts], [p[1] for p in pts])
     for name, field_name in (("accepted", "mpjpe_mm"), ("all", "mpjpe_mm_all")):
         pts = [(r["round"], _end_of_round(r).get(field_name)) for r in rows if _end_of_round(r)]
         out.setdefault("mpjpe_mm", {})[name] = ([p[0] for p in pts], [p[1] for p in pts])
-    out["control"] = {}
-    for key, _ in TABLE_METRICS:
-        pts = [(r["round"], r["heldout_control"]["generator"].get(key)) for r in rows if r.get("heldout_control")]
-        out["control"][key] = ([p[0] for p in pts], [p[1] for p in pts])
     for name in ("before", "after", "control"):
         pts = [(r["round"], r[f"heldout_{name}"].get("ifr")) for r in rows if r.get(f"heldout_{name}")]
         out.setdefault("ifr", {})[name] = ([p[0] for p in pts], [p[1] for p in pts])
@@ -491,21 +489,12 @@ class _Generators:
         """Step 4 of round k: fine-tune on ``pairs`` (built-in, written to rd/generator.pt) or run
         ``--finetune-cmd`` on rd/humanml3d (external). Returns the fine-tuning record, or None when
         the generator cannot be fine-tuned (external without ``--finetune-cmd``)."""
-        import dataclasses
-
         cfg = self.cfg
         if self.builtin:
-            from morph_warp.generator.finetune import finetune
-
-            tuned = self.model.copy()
-            if pairs:
-                record = finetune(tuned, pairs, dataclasses.replace(cfg.finetune, seed=cfg.seed + k), log=log)
-                record = {key: v for key, v in record.items() if key != "losses"}
-            else:
+            if not pairs:
                 log(f"round {k}: no accepted clips to fine-tune on; the generator is unchanged")
-                record = {"stage": "finetune", "clips": 0, "skipped": "no accepted clips"}
-            self.path = tuned.save(rd / "generator.pt")
-            self.model = tuned
+            self.model, record = _finetuned_copy(cfg, k, self.model, pairs, rd / "generator.pt", log)
+            self.path = rd / "generator.pt"
             return record
         if cfg.finetune_cmd is None:
             return None
@@ -536,21 +525,38 @@ def _round_samples(cfg: LoopConfig, k: int, rd: Path, generator, log) -> tuple[l
     return samples, path
 
 
-def _control_arm(cfg: LoopConfig, k: int, rd: Path, input_model, samples: list, heldout: list[str], policy, log):
-    """The control of round k (``--control``): a copy of the round's input generator fine-tuned with the same
-    settings on its own samples as generated (no refinement, no selection), written to
-    rd/generator_control.pt; its held-out samples refined by the round's policy (rd/heldout_control.*)."""
+def _finetuned_copy(cfg: LoopConfig, k: int, model, pairs: list, path: Path, log):
+    """A copy of the built-in ``model`` fine-tuned on ``pairs`` with round k's settings (unchanged when there are
+    none), saved to ``path``; returns (the copy, its fine-tuning record without the per-step losses)."""
     import dataclasses
 
     from morph_warp.generator.finetune import finetune
 
-    control = input_model.copy()
-    finetune(control, list(samples), dataclasses.replace(cfg.finetune, seed=cfg.seed + k), log=log)
-    control.save(rd / "generator_control.pt")
-    heldout_ctl = _sample(control, heldout, cfg.seed + _HELDOUT_SEED, "heldout_", cfg)
-    part = _refine(cfg, policy, heldout_ctl, log, f"round {k} held-out (control: fine-tuned on unrefined samples)")
-    _write_refined(part, rd / "heldout_control.npz", rd / "heldout_control.json")
+    tuned = model.copy()
+    if pairs:
+        record = finetune(tuned, pairs, dataclasses.replace(cfg.finetune, seed=cfg.seed + k), log=log)
+        record = {key: v for key, v in record.items() if key != "losses"}
+    else:
+        record = {"stage": "finetune", "clips": 0, "skipped": "no accepted clips"}
+    tuned.save(path)
+    return tuned, record
+
+
+def _refine_heldout(cfg: LoopConfig, generator, heldout: list[str], policy, rd: Path, stem: str, what: str, log):
+    """The generator's samples of the held-out prompts, refined by ``policy`` and written to rd/STEM.npz/.json."""
+    samples = _sample(generator, heldout, cfg.seed + _HELDOUT_SEED, "heldout_", cfg)
+    part = _refine(cfg, policy, samples, log, what)
+    _write_refined(part, rd / f"{stem}.npz", rd / f"{stem}.json")
     return part
+
+
+def _control_arm(cfg: LoopConfig, k: int, rd: Path, input_model, samples: list, heldout: list[str], policy, log):
+    """The control of round k (``--control``): a copy of the round's input generator fine-tuned with the same
+    settings on its own samples as generated (no refinement, no selection), written to
+    rd/generator_control.pt; its held-out samples refined by the round's policy (rd/heldout_control.*)."""
+    control, _ = _finetuned_copy(cfg, k, input_model, list(samples), rd / "generator_control.pt", log)
+    return _refine_heldout(cfg, control, heldout, policy, rd, "heldout_control",
+                           f"round {k} held-out (control: fine-tuned on unrefined samples)", log)
 
 
 def _run_round(cfg: LoopConfig, k: int, gens: _Generators, heldout: list[str], log) -> dict:
@@ -591,9 +597,8 @@ def _run_round(cfg: LoopConfig, k: int, gens: _Generators, heldout: list[str], l
     t = time.perf_counter()
     after_part = None
     if finetune_record is not None and finetune_record.get("clips"):
-        heldout_out = _sample(gens.current(rd / "generate"), heldout, cfg.seed + _HELDOUT_SEED, "heldout_", cfg)
-        after_part = _refine(cfg, policy, heldout_out, log, f"round {k} held-out (fine-tuned)")
-        _write_refined(after_part, rd / "heldout_after.npz", rd / "heldout_after.json")
+        after_part = _refine_heldout(cfg, gens.current(rd / "generate"), heldout, policy, rd, "heldout_after",
+                                     f"round {k} held-out (fine-tuned)", log)
     times["evaluate_s"] = time.perf_counter() - t
     times["round_s"] = time.perf_counter() - started
     row = {"round": k, "generator_in": generator_in, "generator_out": str(gens.path) if gens.builtin else None,
