@@ -155,6 +155,55 @@ def test_resume_carries_the_run_to_4_iterations(first_run, tmp_path):
     assert json.loads((d / "metrics.json").read_text())["iterations_this_run"] == 2
 
 
+def test_init_starts_a_new_run_from_a_policy(first_run, tmp_path):
+    src = _load(first_run["dir"] / "checkpoint.pt")
+    d = tmp_path / "run"
+    # no network flags: the sizes come from the policy file's PPO config
+    code, text = _train("--motions", SAMPLE, "--out", str(d), "--iterations", "0", "--init",
+                        str(first_run["dir"] / "checkpoint.pt"), "--worlds", "4", "--vae.epochs", "1", "--vae.min-steps", "0")
+    assert code == 0, text
+    assert "policy initialised from" in text and "its iteration 2" in text
+    ckpt = _load(d / "checkpoint.pt")
+    assert ckpt["iteration"] == 0 and ckpt["config"]["ppo"]["actor_hidden"] == [64, 64]
+    new, old = ckpt["runner"]["ppo"], src["runner"]["ppo"]
+    actor = [k for k in old["actor_critic"] if k.startswith("actor.")]
+    assert actor and all(torch.equal(new["actor_critic"][k], old["actor_critic"][k]) for k in actor)
+    for k, v in old["normalizer"].items():
+        torch.testing.assert_close(new["normalizer"][k], v)
+    critic = [k for k in old["actor_critic"] if k.startswith("critic.") and k.endswith("weight")]
+    assert not any(torch.equal(new["actor_critic"][k], old["actor_critic"][k]) for k in critic)
+
+
+def test_init_default_is_the_bundled_policy(tmp_path):
+    from morph_warp.pipeline.policy import bundled_checkpoint
+
+    d = tmp_path / "run"
+    code, text = _train("--motions", SAMPLE, "--out", str(d), "--iterations", "0", "--init", "default",
+                        "--worlds", "4", "--vae.epochs", "1", "--vae.min-steps", "0", "--vae.hidden", "32")
+    assert code == 0, text
+    bundled = _load(bundled_checkpoint())
+    ckpt = _load(d / "checkpoint.pt")
+    assert ckpt["config"]["init"] == "default"
+    saved = {k: v for k, v in bundled["config"]["env"].items() if k != "world_count"}
+    assert {k: ckpt["config"]["env"][k] for k in saved} == saved  # fields newer than the file keep their defaults
+    for k, v in bundled["runner"]["ppo"]["actor_critic"].items():
+        assert torch.equal(ckpt["runner"]["ppo"]["actor_critic"][k], v), k
+
+
+@pytest.mark.parametrize("extra, problem", [
+    (["--resume"], "--init"),
+    (["--ppo.actor-hidden", "32"], "--ppo.actor-hidden"),
+])
+def test_init_refuses_resume_and_networks_that_do_not_fit(first_run, tmp_path, capsys, extra, problem):
+    d = tmp_path / "run"
+    argv = ["train", "--motions", SAMPLE, "--out", str(d), "--iterations", "1", "--worlds", "4",
+            "--init", str(first_run["dir"] / "checkpoint.pt"), *extra]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("morph-warp train: error:") and problem in err and "\n" not in err
+    assert not (d / "checkpoint.pt").exists()
+
+
 def _spawn(argv, log: Path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with open(log, "w") as fh:
@@ -353,6 +402,7 @@ def test_config_flags_round_trip():
     (["--motions", SAMPLE, "--iterations", "1", "--resume"], "no checkpoint to resume from"),
     (["--motions", SAMPLE, "--iterations", "1", "--rerun", "x.mp4"], ".rrd"),
     (["--motions", SAMPLE, "--iterations", "1", "--env.gains", "soft"], "--env.gains"),
+    (["--motions", SAMPLE, "--iterations", "1", "--init", "missing.pt"], "no such checkpoint file"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, problem):
     out = tmp_path / "never"

@@ -41,7 +41,7 @@ from morph_warp.rl.config import PPOConfig
 from morph_warp.sim.env import EnvConfig
 
 # TrainConfig fields that describe this invocation, never taken from a resumed checkpoint
-RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "rerun", "format", "fps")
+RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "init", "rerun", "format", "fps")
 
 
 @dataclass
@@ -60,6 +60,10 @@ class TrainConfig:
     """stop after this many minutes of training in this invocation (with --iterations: whichever comes first)"""
     resume: bool = False
     """continue from OUT/checkpoint.pt: its configs are used, and the config flags given now override them"""
+    init: str | None = field(default=None, metadata={"metavar": "POLICY.pt"})
+    """start a new run from this policy (a checkpoint.pt, an exported policy, or 'default': the bundled one): its actor
+    weights, observation normaliser, env and PPO configs (config flags given now override them); the critic, the
+    optimiser and the Motion VAE start fresh, and iterations count from 0. Not with --resume"""
     rerun: str | None = field(default=None, metadata={"metavar": "FILE.rrd"})
     """at the end, record rollouts of the trained policy (reference and simulated skeletons, contacts, rewards) to this .rrd file"""
     seed: int = 0
@@ -103,8 +107,15 @@ def resolve_config(overrides: dict) -> TrainConfig:
 
     base = None
     if overrides.get("resume"):
+        if overrides.get("init"):
+            raise InputError("--init", "starts a new run; --resume continues one: give one of them")
         checkpoint, _ = _resume_checkpoint(Path(overrides["out"]))
         base = {k: v for k, v in checkpoint["config"].items() if k not in RUN_FIELDS}
+    elif overrides.get("init"):
+        from morph_warp.pipeline.policy import load_policy
+
+        saved = load_policy(init_policy_path(overrides["init"])).config
+        base = {k: saved[k] for k in ("env", "ppo") if k in saved}
     try:
         return config_from_dict(TrainConfig, base, overrides)
     except (TypeError, ValueError) as err:
@@ -147,6 +158,8 @@ def _check(cfg: TrainConfig) -> None:
         raise InputError("--eval-every", f"must be >= 0, got {cfg.eval_every}")
     if not cfg.w_prior >= 0:
         raise InputError("--w-prior", f"must be >= 0, got {cfg.w_prior}")
+    if cfg.init is not None and cfg.resume:
+        raise InputError("--init", "starts a new run; --resume continues one: give one of them")
     if cfg.env.world_count < 1:
         raise InputError("--worlds", f"must be >= 1, got {cfg.env.world_count}")
     if cfg.env.action_mode not in ("residual", "absolute"):
@@ -180,6 +193,39 @@ def check_device(device: str) -> None:
         raise InputError("--device", str(err).split("\n")[0]) from None
     if str(device).startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device", "this torch build has no CUDA")
+
+
+def init_policy_path(value: str) -> Path:
+    """The policy file of ``--init``: ``default`` is the bundled policy, anything else a path."""
+    from morph_warp.pipeline.policy import bundled_checkpoint
+
+    if value != "default":
+        return Path(value)
+    path = bundled_checkpoint()
+    if path is None:
+        raise InputError("--init", "default: no bundled policy is installed")
+    return path
+
+
+def _start_from_policy(runner, path, log) -> None:
+    """Copy the actor weights and the observation normaliser of the policy file ``path`` into ``runner``
+    (the critic and the optimiser keep their fresh state). InputError when the networks do not fit."""
+    from morph_warp.pipeline.policy import load_policy
+
+    policy = load_policy(init_policy_path(path))
+    model = runner.actor_critic
+    if (policy.observation_size, policy.action_size) != (model.obs_dim, model.act_dim):
+        raise InputError(path, f"its policy sees {policy.observation_size} observations and acts on {policy.action_size} dimensions; "
+                               f"this env has {model.obs_dim} and {model.act_dim}")
+    try:
+        model.actor.load_state_dict(policy.actor_critic.actor.state_dict())
+    except RuntimeError as err:
+        raise InputError(path, f"its actor does not fit --ppo.actor-hidden ({str(err).splitlines()[0]})") from None
+    if runner.normalizer is not None:
+        if policy.normalizer is None:
+            raise InputError(path, "has no observation normaliser; give --no-ppo.normalize-obs")
+        runner.normalizer.load_state_dict(policy.normalizer.state_dict())
+    log(f"policy initialised from {path} (its iteration {policy.iteration}, {policy.env_steps:,} env steps)")
 
 
 def load_motions(paths, format: str | None = None, fps: float | None = None, max_tilt_deg: float = 10.0) -> list:
@@ -397,6 +443,8 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             runner.ppo.learning_rate = float(cfg.ppo.learning_rate)
             for group in runner.ppo.optimizer.param_groups:
                 group["lr"] = float(cfg.ppo.learning_rate)
+    elif cfg.init is not None:
+        _start_from_policy(runner, cfg.init, log)
     if ctx.active:
         ctx.broadcast_module(runner.actor_critic)
         if runner.normalizer is not None:
