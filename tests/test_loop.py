@@ -207,6 +207,28 @@ def test_control_arm_is_the_same_finetuning_without_refinement(loop_run, tmp_pat
     assert "control" in out
 
 
+def test_refiner_init_from_an_exported_policy_starts_a_new_run(loop_run, tmp_path):
+    """An exported policy (no critic, no optimiser: the bundled kind) cannot be resumed; round 1's refiner
+    training starts a new run from its actor instead (train --init)."""
+    import subprocess
+    from pathlib import Path
+
+    import torch
+
+    slim = tmp_path / "slim.pt"
+    script = Path(__file__).parents[1] / "scripts" / "export_policy.py"
+    subprocess.run([sys.executable, str(script), str(loop_run["dir"] / "round_1" / "refiner" / "checkpoint.pt"), str(slim)],
+                   check=True, capture_output=True)
+    d = tmp_path / "run"
+    code, out, err = _run(*_loop_args(d, "--rounds", "1", "--generator", str(loop_run["generator"]),
+                                      "--refiner-init", str(slim)))
+    assert code == 0, err
+    row = json.loads((d / "round_1" / "round.json").read_text())
+    assert row["refiner"]["trained"] and row["refiner"]["start_iteration"] == 0 and row["refiner"]["iteration"] == 1
+    ckpt = torch.load(d / "round_1" / "refiner" / "checkpoint.pt", map_location="cpu", weights_only=True)
+    assert ckpt["config"]["init"] == str(slim) and "optimizer" in ckpt["runner"]["ppo"]
+
+
 @pytest.mark.parametrize("extra, problem", [
     (["--control", "--generator-cmd", "python s.py {prompts} {out}"], "--control: needs the built-in generator"),
     (["--finetune-cmd", "python t.py {data}"], "--finetune-cmd: needs --generator-cmd"),

@@ -91,7 +91,8 @@ class LoopConfig:
     heldout_prompts: str | None = field(default=None, metadata={"metavar": "FILE"})
     """held-out prompts, one per line (the first --heldout); default: procedural captions of another seed, none equal to a training prompt"""
     refiner_init: str | None = field(default=None, metadata={"metavar": "CHECKPOINT.pt"})
-    """start round 1's refiner from this morph-warp train checkpoint (e.g. a policy trained on a GPU) instead of from scratch"""
+    """start round 1's refiner from this morph-warp train checkpoint (e.g. a policy trained on a GPU) instead of from scratch;
+    an exported policy (the bundled one) starts a new run from its actor (train --init)"""
     refiner_iterations: int | None = 200
     """PPO iterations of refiner training per round (0 with --refiner-init: use it as is; none: only --refiner-minutes)"""
     refiner_minutes: float | None = None
@@ -245,13 +246,15 @@ def _copy_atomic(src: Path, dst: Path) -> None:
         shutil.copyfile(src, tmp)
 
 
-def _checkpoint_iteration(path: Path) -> int:
+def _checkpoint_iteration(path: Path) -> tuple[int, bool]:
+    """(iteration, resumable) of a refiner checkpoint; an exported policy has no optimiser state to resume."""
     from morph_warp.pipeline.checkpoint import load_checkpoint
 
     try:
-        return int(load_checkpoint(path).get("iteration", 0))
+        data = load_checkpoint(path)
     except (OSError, ValueError) as err:
         raise InputError(path, f"unreadable refiner checkpoint: {str(err).splitlines()[0]}") from None
+    return int(data.get("iteration", 0)), "optimizer" in data.get("runner", {}).get("ppo", {})
 
 
 def train_refiner(cfg: LoopConfig, k: int, round_dir: Path, samples_path: Path, log) -> dict:
@@ -263,10 +266,14 @@ def train_refiner(cfg: LoopConfig, k: int, round_dir: Path, samples_path: Path, 
     ckpt = out / CHECKPOINT_NAME
     prev = Path(cfg.refiner_init) if k == 1 and cfg.refiner_init else (
         Path(cfg.out) / f"round_{k - 1}" / "refiner" / CHECKPOINT_NAME if k > 1 else None)
-    start_iteration = _checkpoint_iteration(prev) if prev is not None else 0
+    start_iteration, resumable = _checkpoint_iteration(prev) if prev is not None else (0, False)
+    # an exported policy cannot be resumed: training starts a new run from its actor, counting from 0
+    init = str(prev) if prev is not None and not resumable and cfg.refiner_iterations != 0 else None
+    if init is not None:
+        start_iteration = 0
     target = None if cfg.refiner_iterations is None else start_iteration + cfg.refiner_iterations
     started = time.perf_counter()
-    if not ckpt.exists() and prev is not None:
+    if not ckpt.exists() and prev is not None and init is None:
         out.mkdir(parents=True, exist_ok=True)
         _copy_atomic(prev, ckpt)
     if ckpt.exists():
@@ -277,7 +284,8 @@ def train_refiner(cfg: LoopConfig, k: int, round_dir: Path, samples_path: Path, 
                     "trained": False, "seconds": time.perf_counter() - started, "metrics": None}
     overrides = copy.deepcopy(cfg.train_overrides)
     overrides.update({"motions": [str(samples_path)], "out": str(out), "device": cfg.device, "iterations": target,
-                      "minutes": cfg.refiner_minutes, "resume": ckpt.exists(), "seed": cfg.seed})
+                      "minutes": cfg.refiner_minutes, "resume": ckpt.exists(), "init": None if ckpt.exists() else init,
+                      "seed": cfg.seed})
     tcfg = resolve_config(overrides)
     log(f"round {k}: training the refiner from iteration {start_iteration}"
         + (f" to {target}" if target is not None else "") + (f" (at most {cfg.refiner_minutes:g} min)" if cfg.refiner_minutes else ""))
