@@ -50,6 +50,11 @@ def policy(tiny_checkpoint):
     with torch.no_grad():
         last.weight.zero_()
         last.bias.zero_()
+    # open-loop PD is so marginal that the floor's height flips it: on the plane at z = 0 it holds the 7 s wave,
+    # 2.5 mm higher (the default floor_height_m) it falls; the test is about chunking, so it keeps the old floor
+    import dataclasses
+
+    policy.env_config = dataclasses.replace(policy.env_config, floor_height_m=0.0)
     return policy
 
 

@@ -85,6 +85,29 @@ def test_standing_reference_is_held_and_a_jump_terminates():
     assert terminated_at is not None and terminated_at <= 10
 
 
+def test_the_raised_floor_makes_a_resting_body_touch_z_0():
+    """Soft contacts: on the plane at z = 0 a standing humanoid sinks into it; raising the plane by floor_height_m
+    lifts the resting body by as much and changes nothing else (zero residual actions, the last 10 of 30 steps).
+    Flat on both feet it sinks less (0.7 mm) than the refined motions' feet do (2.5 mm on average, which is where
+    the default comes from: see the field's docstring)."""
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+    from morph_warp.motion.surface import lowest_height
+
+    rest = {}
+    for height in (0.0, EnvConfig().floor_height_m):
+        e = ImitationEnv(build_reference([standing_clip()], 30.0),
+                         EnvConfig(world_count=1, auto_reset=False, floor_height_m=height), device="cpu")
+        e.start_clips(np.zeros(1, np.int32))
+        heights = []
+        for _ in range(30):
+            e.step(torch.zeros(1, 69))
+            heights.append(lowest_height(smpl_body_shapes(), e.state.body_q.numpy().reshape(1, -1, 7))[0])
+        rest[height] = float(np.mean(heights[-10:]))
+    low, raised = rest.values()
+    assert -0.003 < low < -0.0002, f"on the plane at 0 the body rests at {low * 1000:.2f} mm"
+    assert raised - low == pytest.approx(EnvConfig().floor_height_m, abs=2e-4)
+
+
 def test_pose_features_match_the_observation_slice(env):
     from morph_warp.sim.features import pose_feature_slice, pose_features_numpy
 

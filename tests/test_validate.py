@@ -62,6 +62,7 @@ ENV_CASES = [
     ("w_energy", float("inf"), "--env.w-energy", "must be finite, got inf"),
     ("energy_clip_w", 0, "--env.energy-clip-w", "must be > 0, got 0"),
     ("energy_grace_steps", -1, "--env.energy-grace-steps", "must be >= 0, got -1"),
+    ("floor_height_m", 0.1, "--env.floor-height-m", "must be <= 0.05, got 0.1"),
     ("hard_negative", 1, "--env.hard-negative", "must be true or false, got 1"),
     ("seed", -3, "--env.seed", "must be >= 0, got -3"),
     ("solver_options", [1], "--env.solver-options", "must be a mapping of SolverMuJoCo keyword names to values, got [1]"),

@@ -115,6 +115,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
         c.number(name, 0)
     c.number("energy_clip_w", 0, low_open=True)
     c.integer("energy_grace_steps", 0)
+    c.number("floor_height_m", -0.05, 0.05)
     c.choice("gains", tuple(sorted(PD_GAIN_TABLES)))
     for name in ("hard_negative", "ground_resets", "random_start", "auto_reset"):
         c.boolean(name)

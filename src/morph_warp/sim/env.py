@@ -98,6 +98,12 @@ class EnvConfig:
     """seed of the clip and start-frame draws"""
     solver_options: dict = field(default_factory=dict)
     """extra keyword arguments for newton.solvers.SolverMuJoCo (over sim.humanoid.DEFAULT_SOLVER_OPTIONS)"""
+    floor_height_m: float = 0.0025
+    """height of the simulated ground plane (metres). MuJoCo's contacts are soft: a body resting on the plane sinks
+    into it until the constraint force carries the weight, about 2.5 mm at 120 Hz solver steps. The plane is raised by
+    that depth, so that resting bodies touch z = 0, where the motions and the metrics have the floor (a contact offset,
+    as PhysX's rest offset; SolverMuJoCo zeroes geom margins on the box feet, so MuJoCo's margin cannot do it). With the
+    bundled policy on 200 held-out clips (CPU): accepted clips' Penetrate 2.5 mm at 0, 0.5 mm at 0.0025; 0 is the old floor"""
 
     @property
     def solver_steps_per_control(self) -> int:
@@ -164,7 +170,8 @@ class ImitationEnv:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
         self.device = wp.get_device(device)
         self.reference = reference
-        self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options)
+        self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
+                                            floor_height_m=cfg.floor_height_m)
         # MuJoCo Warp prints a line per world and substep on a constraint/contact capacity overflow (thousands a
         # second in training); the env counts overflowed world-steps instead (take_overflow_steps)
         self.worlds.solver.mjw_model.opt.warn_overflow = 0

@@ -294,6 +294,7 @@ def build_humanoid_worlds(
     gains: str = "morph",
     spec: HumanoidSpec | None = None,
     solver_options: dict | None = None,
+    floor_height_m: float = 0.0,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -307,6 +308,7 @@ def build_humanoid_worlds(
         spec: humanoid description (default: the bundled file).
         solver_options: keyword arguments for ``newton.solvers.SolverMuJoCo``, over
             :data:`DEFAULT_SOLVER_OPTIONS`.
+        floor_height_m: height of the ground plane (metres); see ``EnvConfig.floor_height_m``.
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -314,7 +316,7 @@ def build_humanoid_worlds(
     layout = add_smpl_humanoid(template, gains=gains, spec=spec)
     scene = newton.ModelBuilder()
     scene.replicate(template, copy_count=world_count)
-    scene.add_ground_plane()
+    scene.add_ground_plane(height=float(floor_height_m))
     model = scene.finalize(device=device)
     with warnings.catch_warnings():
         # Our SMPL body order is not depth first, which SolverMuJoCo flags as a possible source of
