@@ -1,0 +1,100 @@
+"""Does a policy help, and where? Episode lengths from random reference-state starts, with the policy's mean
+action against zero residual actions (PD onto the reference), per set of clips.
+
+    python benchmarks/survival.py --checkpoint assets/default_policy.pt --set shared=DATA/mdm_dance,DATA/mdm_text \
+        --set walks=WALKS/clips --set held=HELD/clips --device cpu
+
+For each set and each controller, ``--worlds`` worlds run ``--steps`` policy steps in the policy's own env
+config (training's resets: random clip, random start frame, auto reset; hard-negative sampling off), with
+the same env seed for both controllers. Every episode that ends by termination counts with its length in
+policy steps; episodes that reach their clip's end are counted apart (they say nothing about falling and are
+shorter the later they start). A policy that has learnt something about a set keeps its episodes longer than
+zero actions do. Writes ``benchmarks/results/<--name>.json`` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _report  # noqa: E402
+
+
+def episode_lengths(env, act, steps: int) -> tuple[list[int], int]:
+    """Run ``steps`` policy steps of ``env`` (auto reset) with ``act(obs) -> actions``; returns the lengths (policy
+    steps) of the episodes that ended by termination and the number that ended at their clip's end."""
+    obs = env.reset()
+    lengths, ended = [], 0
+    for _ in range(steps):
+        obs, _, done = env.step(act(obs))
+        done = done.cpu().numpy().astype(bool)
+        terminated = env.terminated.cpu().numpy().astype(bool)
+        lengths += env.episode_length.cpu().numpy()[done & terminated].tolist()
+        ended += int((done & ~terminated).sum())
+    return lengths, ended
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
+    ap.add_argument("--set", action="append", required=True, metavar="NAME=PATH[,PATH...]",
+                    help="a named set of motion files or directories (repeatable)")
+    ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
+    ap.add_argument("--worlds", type=int, default=64, help="parallel worlds (default 64)")
+    ap.add_argument("--steps", type=int, default=150, help="policy steps per controller and set (default 150: 5 s)")
+    ap.add_argument("--seed", type=int, default=5, help="env seed (clip and start-frame draws; default 5)")
+    ap.add_argument("--name", default="survival", help="results file benchmarks/results/NAME.json")
+    args = ap.parse_args()
+
+    import torch
+    import warp as wp
+
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.train import load_motions
+    from morph_warp.sim.env import ImitationEnv
+    from morph_warp.sim.reference import build_reference
+
+    wp.config.log_level = wp.LOG_WARNING
+    policy = load_policy(args.checkpoint, device=args.device)
+    cfg = dataclasses.replace(policy.env_config, world_count=args.worlds, hard_negative=False, random_start=True,
+                              auto_reset=True, seed=args.seed)
+    rows, records = [], []
+    for item in args.set:
+        name, _, paths = item.partition("=")
+        motions = load_motions([str(p) for p in expand_inputs(paths.split(","))], max_tilt_deg=policy.max_tilt_deg)
+        reference = build_reference(motions, cfg.control_hz)
+        record = {"set": name, "paths": paths.split(","), "clips": reference.clip_count}
+        for who in ("zero", "policy"):
+            env = ImitationEnv(reference, cfg, device=args.device)
+            zeros = torch.zeros((args.worlds, env.actions.shape[1]), device=env.actions.device)
+            act = policy.act if who == "policy" else (lambda obs: zeros)
+            with torch.no_grad():
+                lengths, ended = episode_lengths(env, act, args.steps)
+            record[who] = {"terminated_episodes": len(lengths), "mean_length_steps": float(np.mean(lengths)) if lengths else None,
+                           "median_length_steps": float(np.median(lengths)) if lengths else None, "clip_end_episodes": ended}
+        z, p = record["zero"]["mean_length_steps"], record["policy"]["mean_length_steps"]
+        record["policy_over_zero"] = p / z if z and p else None
+        records.append(record)
+        rows.append([name, reference.clip_count, z, p, record["policy_over_zero"],
+                     record["zero"]["terminated_episodes"], record["policy"]["terminated_episodes"]])
+    _report.print_table(["set", "clips", "zero: mean length", "policy: mean length", "ratio", "zero: falls",
+                         "policy: falls"], rows)
+    payload = {"benchmark": "survival", **_report.environment(args.device),
+               "settings": {"checkpoint": Path(args.checkpoint).name, "worlds": args.worlds, "steps": args.steps,
+                            "seed": args.seed, "floor_height_m": cfg.floor_height_m},
+               "sets": records}
+    print(f"wrote {_report.write_result(args.name, payload)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
