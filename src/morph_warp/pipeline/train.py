@@ -42,6 +42,7 @@ from morph_warp.sim.env import EnvConfig
 
 # TrainConfig fields that describe this invocation, never taken from a resumed checkpoint
 RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "init", "rerun", "format", "fps")
+_INIT_AND_RESUME = "starts a new run; --resume continues one: give one of them"
 
 
 @dataclass
@@ -108,7 +109,7 @@ def resolve_config(overrides: dict) -> TrainConfig:
     base = None
     if overrides.get("resume"):
         if overrides.get("init"):
-            raise InputError("--init", "starts a new run; --resume continues one: give one of them")
+            raise InputError("--init", _INIT_AND_RESUME)
         checkpoint, _ = _resume_checkpoint(Path(overrides["out"]))
         base = {k: v for k, v in checkpoint["config"].items() if k not in RUN_FIELDS}
     elif overrides.get("init"):
@@ -159,7 +160,7 @@ def _check(cfg: TrainConfig) -> None:
     if not cfg.w_prior >= 0:
         raise InputError("--w-prior", f"must be >= 0, got {cfg.w_prior}")
     if cfg.init is not None and cfg.resume:
-        raise InputError("--init", "starts a new run; --resume continues one: give one of them")
+        raise InputError("--init", _INIT_AND_RESUME)
     if cfg.env.world_count < 1:
         raise InputError("--worlds", f"must be >= 1, got {cfg.env.world_count}")
     if cfg.env.action_mode not in ("residual", "absolute"):

@@ -100,10 +100,12 @@ class EnvConfig:
     """extra keyword arguments for newton.solvers.SolverMuJoCo (over sim.humanoid.DEFAULT_SOLVER_OPTIONS)"""
     floor_height_m: float = 0.0025
     """height of the simulated ground plane (metres). MuJoCo's contacts are soft: a body resting on the plane sinks
-    into it until the constraint force carries the weight, about 2.5 mm at 120 Hz solver steps. The plane is raised by
-    that depth, so that resting bodies touch z = 0, where the motions and the metrics have the floor (a contact offset,
-    as PhysX's rest offset; SolverMuJoCo zeroes geom margins on the box feet, so MuJoCo's margin cannot do it). With the
-    bundled policy on 200 held-out clips (CPU): accepted clips' Penetrate 2.5 mm at 0, 0.5 mm at 0.0025; 0 is the old floor"""
+    into it until the constraint force carries the weight. The plane is raised by that depth, so that resting bodies
+    touch z = 0, where the motions and the metrics have the floor (a contact offset, as PhysX's rest offset;
+    SolverMuJoCo zeroes geom margins on the box feet, so MuJoCo's margin cannot do it). The depth is calibrated on
+    refined motion: with the bundled policy on 200 held-out clips (CPU), accepted clips' Penetrate was 2.5 mm on the
+    plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands 1.8 mm above z = 0,
+    within the metrics' 5 mm contact eps). 0 is the old floor"""
 
     @property
     def solver_steps_per_control(self) -> int:
