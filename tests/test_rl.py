@@ -213,6 +213,27 @@ def test_adaptive_learning_rate_moves_with_kl():
     assert ppo.optimizer.param_groups[0]["lr"] == stats["learning_rate"]
 
 
+def test_critic_only_update_leaves_the_actor_and_the_learning_rate():
+    torch.manual_seed(3)
+    cfg = small_config(learning_rate=1e-3, desired_kl=0.01)
+    env = ReachEnv(world_count=32, seed=3)
+    env.reset()
+    ac, norm = ActorCritic(2, 1, cfg), RunningNormalizer(2)
+    ppo = PPO(ac, norm, cfg)
+    st = collect(env, ac, norm, cfg)
+    full = next(st.minibatches(1, 1))
+    actor = [p.detach().clone() for p in ac.actor.parameters()]
+    critic = [p.detach().clone() for p in ac.critic.parameters()]
+    with torch.no_grad():
+        before = ppo.losses(full)["value_loss"].item()
+    stats = ppo.update(st, train_actor=False)
+    assert all(torch.equal(a, p) for a, p in zip(actor, ac.actor.parameters()))
+    assert not any(torch.equal(c, p) for c, p in zip(critic, ac.critic.parameters()))
+    assert stats["approx_kl"] == 0.0 and stats["learning_rate"] == 1e-3
+    with torch.no_grad():
+        assert ppo.losses(full)["value_loss"].item() < before
+
+
 def test_runner_learns_the_reaching_task():
     torch.manual_seed(0)
     env = ReachEnv(world_count=64, seed=0)

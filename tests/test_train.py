@@ -165,6 +165,8 @@ def test_init_starts_a_new_run_from_a_policy(first_run, tmp_path):
     assert "policy initialised from" in text and "its iteration 2" in text
     ckpt = _load(d / "checkpoint.pt")
     assert ckpt["iteration"] == 0 and ckpt["config"]["ppo"]["actor_hidden"] == [64, 64]
+    # the learning rate starts where the policy's run ended
+    assert ckpt["config"]["ppo"]["learning_rate"] == pytest.approx(src["runner"]["ppo"]["learning_rate"])
     new, old = ckpt["runner"]["ppo"], src["runner"]["ppo"]
     actor = [k for k in old["actor_critic"] if k.startswith("actor.")]
     assert actor and all(torch.equal(new["actor_critic"][k], old["actor_critic"][k]) for k in actor)
@@ -172,6 +174,19 @@ def test_init_starts_a_new_run_from_a_policy(first_run, tmp_path):
         torch.testing.assert_close(new["normalizer"][k], v)
     critic = [k for k in old["actor_critic"] if k.startswith("critic.") and k.endswith("weight")]
     assert not any(torch.equal(new["actor_critic"][k], old["actor_critic"][k]) for k in critic)
+
+
+def test_init_trains_only_the_critic_first(first_run, tmp_path):
+    src = _load(first_run["dir"] / "checkpoint.pt")["runner"]["ppo"]["actor_critic"]
+    d = tmp_path / "run"
+    code, text = _train("--motions", SAMPLE, "--out", str(d), "--iterations", "1", "--init",
+                        str(first_run["dir"] / "checkpoint.pt"), "--init-critic-iterations", "1", *TINY)
+    assert code == 0, text
+    assert "iterations 1-1: only the critic is trained" in text
+    new = _load(d / "checkpoint.pt")["runner"]["ppo"]["actor_critic"]
+    assert all(torch.equal(new[k], v) for k, v in src.items() if k.startswith("actor."))
+    assert not all(torch.equal(new[k], v) for k, v in src.items() if k.startswith("critic."))
+    assert _history(d)[0]["approx_kl"] == 0.0
 
 
 def test_init_default_is_the_bundled_policy(tmp_path):

@@ -45,6 +45,7 @@ class Policy:
         path: the checkpoint file.
         iteration, env_steps: training progress at the checkpoint.
         device: torch device of the networks.
+        final_learning_rate: the PPO learning rate when the checkpoint was written (None if not recorded).
     """
 
     actor_critic: object
@@ -55,6 +56,7 @@ class Policy:
     iteration: int
     env_steps: int
     device: torch.device
+    final_learning_rate: float | None = None
 
     @property
     def observation_size(self) -> int:
@@ -142,4 +144,5 @@ def load_policy(path, device="cpu") -> Policy:
     if normalizer is not None:
         normalizer.to(device).eval()
     return Policy(actor_critic=model, normalizer=normalizer, env_config=env_cfg, config=config, path=path,
-                  iteration=int(data.get("iteration", 0)), env_steps=int(data.get("env_steps", 0)), device=device)
+                  iteration=int(data.get("iteration", 0)), env_steps=int(data.get("env_steps", 0)), device=device,
+                  final_learning_rate=None if ppo_state.get("learning_rate") is None else float(ppo_state["learning_rate"]))

@@ -25,6 +25,7 @@ of its final parameters, normaliser and hard-negative weights: all equal when th
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import json
 import math
@@ -64,7 +65,13 @@ class TrainConfig:
     init: str | None = field(default=None, metadata={"metavar": "POLICY.pt"})
     """start a new run from this policy (a checkpoint.pt, an exported policy, or 'default': the bundled one): its actor
     weights, observation normaliser, env and PPO configs (config flags given now override them); the critic, the
-    optimiser and the Motion VAE start fresh, and iterations count from 0. Not with --resume"""
+    optimiser and the Motion VAE start fresh, and iterations count from 0; the learning rate starts where the policy's
+    run ended (unless --ppo.learning-rate is given). Not with --resume"""
+    init_critic_iterations: int = 0
+    """with --init: the first this many iterations train only the fresh critic, the actor stays as it is. Measured from
+    the bundled policy (CPU, 64 worlds): the first actor update's approx-KL was 1.85 at the config's starting lr 1e-4,
+    0.082 at the run's final lr (what --init uses) and 0.085 after 4 critic-only iterations; the evaluation MPJPE
+    stayed at 182-186 mm in all three. So it is off by default"""
     rerun: str | None = field(default=None, metadata={"metavar": "FILE.rrd"})
     """at the end, record rollouts of the trained policy (reference and simulated skeletons, contacts, rewards) to this .rrd file"""
     seed: int = 0
@@ -115,8 +122,10 @@ def resolve_config(overrides: dict) -> TrainConfig:
     elif overrides.get("init"):
         from morph_warp.pipeline.policy import load_policy
 
-        saved = load_policy(init_policy_path(overrides["init"])).config
-        base = {k: saved[k] for k in ("env", "ppo") if k in saved}
+        policy = load_policy(init_policy_path(overrides["init"]))
+        base = {k: copy.deepcopy(policy.config[k]) for k in ("env", "ppo") if k in policy.config}
+        if policy.final_learning_rate is not None:
+            base.setdefault("ppo", {})["learning_rate"] = policy.final_learning_rate
     try:
         return config_from_dict(TrainConfig, base, overrides)
     except (TypeError, ValueError) as err:
@@ -463,6 +472,11 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             "versions": package_versions(),
         }
 
+    # a run started with --init (this one, or the one it resumes) first trains only its fresh critic
+    from_policy = cfg.init is not None or bool(checkpoint and checkpoint["config"].get("init"))
+    critic_only_until = cfg.init_critic_iterations if from_policy else 0
+    if runner.iteration < critic_only_until:
+        log(f"iterations {runner.iteration + 1}-{critic_only_until}: only the critic is trained")
     ckpt_path = out / "checkpoint.pt"
     last_eval = None
     saved_at = start_iteration if checkpoint else None
@@ -472,7 +486,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     with (open(out / "history.jsonl", "a") if main else contextlib.nullcontext()) as hist_file, _StopRequest() as stop:
         while cfg.iterations is None or runner.iteration < cfg.iterations:
             steps_before = runner.env_steps
-            stats = runner.run_iteration()
+            stats = runner.run_iteration(train_actor=runner.iteration >= critic_only_until)
             if ctx.active:
                 ctx.sum_clip_counts(env.clip_ended, env.clip_failed)
                 runner.env_steps = steps_before + ctx.sum_int(runner.env_steps - steps_before)

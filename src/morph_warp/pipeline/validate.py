@@ -163,6 +163,7 @@ def validate_train_config(cfg) -> None:
     c.boolean("resume")
     c.integer("seed", 0)
     c.integer("eval_every", 0)
+    c.integer("init_critic_iterations", 0)
     for name in ("checkpoint_every", "rerun_worlds", "rerun_steps"):
         c.integer(name, 1)
     c.number("w_prior", 0)

@@ -64,8 +64,11 @@ class PPO:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
 
-    def update(self, storage: RolloutStorage) -> dict[str, float]:
+    def update(self, storage: RolloutStorage, train_actor: bool = True) -> dict[str, float]:
         """``epochs`` x ``minibatches`` Adam steps on a full rollout whose returns are computed.
+
+        ``train_actor`` False: only the value loss is optimised; the actor, its Adam state and the learning
+        rate stay as they are (a fresh critic under a trained actor: ``train --init``).
 
         Advantages are normalised (zero mean, unit variance) over the whole rollout first, in place.
         With ``desired_kl`` set, each minibatch divides the learning rate by 1.5 when its KL exceeds
@@ -87,7 +90,9 @@ class PPO:
         params = list(self.actor_critic.parameters())
         for batch in storage.minibatches(cfg.minibatches, cfg.epochs):
             out = self.losses(batch)
-            if cfg.desired_kl is not None:
+            if not train_actor:
+                out["loss"] = cfg.value_coef * out["value_loss"]
+            elif cfg.desired_kl is not None:
                 kl = (out["approx_kl"] if self.kl_hook is None else self.kl_hook(out["approx_kl"])).item()
                 if kl > 2.0 * cfg.desired_kl:
                     self._set_learning_rate(max(_MIN_LR, self.learning_rate / 1.5))

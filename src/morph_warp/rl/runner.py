@@ -113,8 +113,9 @@ class OnPolicyRunner:
         st.compute_returns(self.actor_critic.value(self.normalize(env.obs)), cfg.gamma, cfg.lam)
         return sums
 
-    def run_iteration(self) -> dict[str, float]:
-        """Collect one rollout, update the policy, and return this iteration's statistics.
+    def run_iteration(self, train_actor: bool = True) -> dict[str, float]:
+        """Collect one rollout, update the policy (only the critic with ``train_actor`` False), and return this
+        iteration's statistics.
 
         Keys: ``iteration`` (1-based count of iterations run), ``env_steps`` (total world-steps so far),
         ``steps_per_s`` (world-steps per second of this iteration, collection + update), ``collect_s`` and
@@ -133,7 +134,7 @@ class OnPolicyRunner:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)  # so collect_s / update_s split the wall time truly
         collected = time.perf_counter()
-        ppo_stats = self.ppo.update(self.storage)
+        ppo_stats = self.ppo.update(self.storage, train_actor=train_actor)
         sums = (sums / torch.tensor([self.cfg.steps_per_env] * (len(self.reward_names) + 2) + [1] * 4,
                                     device=sums.device, dtype=sums.dtype)).tolist()
         elapsed = time.perf_counter() - start
