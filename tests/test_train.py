@@ -216,7 +216,7 @@ def test_init_refuses_resume_and_networks_that_do_not_fit(first_run, tmp_path, c
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("morph-warp train: error:") and problem in err and "\n" not in err
-    assert not (d / "checkpoint.pt").exists()
+    assert not (d / "checkpoint.pt").exists() and not d.exists()
 
 
 def _spawn(argv, log: Path):

@@ -217,23 +217,33 @@ def init_policy_path(value: str) -> Path:
     return path
 
 
-def _start_from_policy(runner, path, log) -> None:
-    """Copy the actor weights and the observation normaliser of the policy file ``path`` into ``runner``
-    (the critic and the optimiser keep their fresh state). InputError when the networks do not fit."""
+def _load_init_policy(cfg: TrainConfig):
+    """The ``--init`` policy (None without it), checked against the run's networks before anything is written:
+    InputError when its actor's widths are not ``--ppo.actor-hidden`` or it lacks the normaliser the run uses."""
+    import torch
+
     from morph_warp.pipeline.policy import load_policy
 
-    policy = load_policy(init_policy_path(path))
+    if cfg.init is None:
+        return None
+    policy = load_policy(init_policy_path(cfg.init))
+    widths = tuple(m.out_features for m in policy.actor_critic.actor if isinstance(m, torch.nn.Linear))[:-1]
+    if widths != tuple(cfg.ppo.actor_hidden):
+        raise InputError(cfg.init, f"its actor has hidden widths {list(widths)}, not --ppo.actor-hidden {list(cfg.ppo.actor_hidden)}")
+    if cfg.ppo.normalize_obs and policy.normalizer is None:
+        raise InputError(cfg.init, "has no observation normaliser; give --no-ppo.normalize-obs")
+    return policy
+
+
+def _start_from_policy(runner, policy, path, log) -> None:
+    """Copy the actor weights and the observation normaliser of ``policy`` (from :func:`_load_init_policy`) into
+    ``runner`` (the critic and the optimiser keep their fresh state). InputError when the env's sizes differ."""
     model = runner.actor_critic
     if (policy.observation_size, policy.action_size) != (model.obs_dim, model.act_dim):
         raise InputError(path, f"its policy sees {policy.observation_size} observations and acts on {policy.action_size} dimensions; "
                                f"this env has {model.obs_dim} and {model.act_dim}")
-    try:
-        model.actor.load_state_dict(policy.actor_critic.actor.state_dict())
-    except RuntimeError as err:
-        raise InputError(path, f"its actor does not fit --ppo.actor-hidden ({str(err).splitlines()[0]})") from None
+    model.actor.load_state_dict(policy.actor_critic.actor.state_dict())
     if runner.normalizer is not None:
-        if policy.normalizer is None:
-            raise InputError(path, "has no observation normaliser; give --no-ppo.normalize-obs")
         runner.normalizer.load_state_dict(policy.normalizer.state_dict())
     log(f"policy initialised from {path} (its iteration {policy.iteration}, {policy.env_steps:,} env steps)")
 
@@ -404,6 +414,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     except ValueError as err:
         raise InputError("--motions", str(err)) from None
     log(f"{reference.clip_count} clips, {reference.frame_count} frames at {reference.fps:g} Hz")
+    init_policy = None if checkpoint else _load_init_policy(cfg)
 
     # ---- from here on, files are written
     wp.config.enable_backward = False
@@ -453,8 +464,8 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             runner.ppo.learning_rate = float(cfg.ppo.learning_rate)
             for group in runner.ppo.optimizer.param_groups:
                 group["lr"] = float(cfg.ppo.learning_rate)
-    elif cfg.init is not None:
-        _start_from_policy(runner, cfg.init, log)
+    elif init_policy is not None:
+        _start_from_policy(runner, init_policy, cfg.init, log)
     if ctx.active:
         ctx.broadcast_module(runner.actor_critic)
         if runner.normalizer is not None:
