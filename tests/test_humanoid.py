@@ -7,8 +7,8 @@ import pytest
 
 from morph_warp.assets import asset_path
 from morph_warp.motion import quat
-from morph_warp.motion.body_shapes import BOX, CAPSULE, SPHERE, smpl_body_shapes
-from morph_warp.motion.skeleton import smpl_skeleton
+from morph_warp.motion.body_shapes import BOX, CAPSULE, SPHERE, build_smpl_body_shapes, smpl_body_shapes
+from morph_warp.motion.skeleton import Skeleton, smpl_skeleton
 from morph_warp.motion.surface import shape_lowest_points
 from morph_warp.sim import humanoid_asset as ha
 from morph_warp.sim.pd_gains import pd_gains
@@ -25,6 +25,18 @@ def _rest_bodies(skeleton, root=None):
 
 
 # --- shape table and asset (numpy only) ------------------------------------------------------------
+
+
+def test_shape_tables_are_shared_per_skeleton_and_read_only():
+    sk = smpl_skeleton()
+    assert smpl_body_shapes() is smpl_body_shapes(sk)
+    tall = Skeleton(sk.names, sk.parents.copy(), sk.offsets * 1.1)
+    shapes, built = smpl_body_shapes(tall), build_smpl_body_shapes(tall)
+    assert shapes is not smpl_body_shapes(sk) and shapes is smpl_body_shapes(Skeleton(tall.names, tall.parents, tall.offsets.copy()))
+    for field in ("body", "kind", "pos", "quat", "size", "foot"):
+        np.testing.assert_array_equal(getattr(shapes, field), getattr(built, field))
+        assert not getattr(shapes, field).flags.writeable
+    assert not np.allclose(shapes.size, smpl_body_shapes(sk).size)
 
 
 def test_shapes_soles_are_flat_and_lowest():

@@ -24,6 +24,31 @@ def test_fk_rest_pose_matches_skeleton_table():
 
 
 @pytest.mark.parametrize("joint_count", [24, 22])
+def test_fk_by_tree_levels_equals_joint_by_joint_chaining(random_pose, joint_count):
+    """FK handles a depth level at a time; the reference chains G_j = G_parent R_j, p_j = p_parent + G_parent o_j
+    one joint at a time, in the file's parents-first order."""
+    rot, root = random_pose
+    sk = smpl_skeleton().subset(joint_count)
+    g, p = forward_kinematics(rot[:, :joint_count], root, sk)
+    g_ref, p_ref = np.empty_like(g), np.empty_like(p)
+    for j in range(joint_count):
+        pj = sk.parents[j]
+        if pj < 0:
+            g_ref[:, j], p_ref[:, j] = quat.normalize(rot[:, j]), root
+        else:
+            g_ref[:, j] = quat.multiply(g_ref[:, pj], rot[:, j])
+            p_ref[:, j] = p_ref[:, pj] + quat.rotate(g_ref[:, pj], sk.offsets[j])
+    np.testing.assert_array_equal(g, g_ref)
+    np.testing.assert_array_equal(p, p_ref)
+    levels = sk.depth_levels()
+    assert sorted(np.concatenate([j for j, _ in levels]).tolist()) == list(range(1, joint_count))
+    seen = {0}
+    for joints, parents in levels:
+        assert set(parents.tolist()) <= seen
+        seen |= set(joints.tolist())
+
+
+@pytest.mark.parametrize("joint_count", [24, 22])
 def test_fk_ik_fk_round_trip_within_1mm(random_pose, joint_count):
     rot, root = random_pose
     _, p = forward_kinematics(rot, root)

@@ -207,13 +207,14 @@ def mpjpe_mm(a, b, device="cpu") -> float:
     return float(1000.0 * per_frame.mean())
 
 
-def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None) -> dict:
+def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None, fk=None) -> dict:
     """:func:`clip_metrics` of a ``morph_warp.motion.Motion``.
 
     The humanoid's bodies are posed by ``morph_warp.motion.kinematics.pose_bodies(motion)``; the
     default shapes are ``smpl_body_shapes(motion.skeleton)``. Adds ``ik_residual_mm``: the mean
     distance (mm) between the motion's joints and the SMPL skeleton posed by its rotations (or, for
-    joint-only motion, retargeted to its joints by inverse kinematics).
+    joint-only motion, retargeted to its joints by inverse kinematics). ``fk``: the caller's
+    ``forward_kinematics(motion.rotations, motion.root_translation, motion.skeleton)``, if it has it.
     """
     if shapes is None:
         shapes = smpl_body_shapes(motion.skeleton)
@@ -221,9 +222,10 @@ def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None) -> di
         ik = inverse_kinematics(motion.joints, motion.skeleton)
         bodies, residual = pose_bodies(motion, ik), ik.residual_m
     else:
-        bodies = pose_bodies(motion)
-        _, fk = forward_kinematics(motion.rotations, motion.root_translation, motion.skeleton)
-        residual = np.linalg.norm(fk[:, : motion.joint_count] - motion.joints, axis=-1)
+        if fk is None:
+            fk = forward_kinematics(motion.rotations, motion.root_translation, motion.skeleton)
+        bodies = pose_bodies(motion, fk=fk)
+        residual = np.linalg.norm(fk[1][:, : motion.joint_count] - motion.joints, axis=-1)
     out = clip_metrics(motion.joints, bodies, motion.fps, shapes, device)
     out["ik_residual_mm"] = float(np.mean(residual) * 1000.0)
     return out

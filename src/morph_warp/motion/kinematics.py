@@ -37,14 +37,14 @@ def forward_kinematics(
         raise ValueError(f"root_translation must be ({rotations.shape[0]}, 3), got {root_translation.shape}")
     g = np.empty_like(rotations)
     p = np.empty(rotations.shape[:2] + (3,))
-    for j in range(sk.joint_count):
-        pj = sk.parents[j]
-        if pj < 0:
-            g[:, j] = quat.normalize(rotations[:, j])
-            p[:, j] = root_translation
-        else:
-            g[:, j] = quat.multiply(g[:, pj], rotations[:, j])
-            p[:, j] = p[:, pj] + quat.rotate(g[:, pj], sk.offsets[j])
+    roots = np.nonzero(np.asarray(sk.parents) < 0)[0]
+    g[:, roots] = quat.normalize(rotations[:, roots])
+    p[:, roots] = root_translation[:, None]
+    # a level at a time (joints of one depth): the same products as joint by joint, in fewer, larger numpy calls
+    for joints, parents in sk.depth_levels():
+        gp = g[:, parents]
+        g[:, joints] = quat.multiply(gp, rotations[:, joints])
+        p[:, joints] = p[:, parents] + quat.rotate(gp, sk.offsets[joints])
     return g, p
 
 
@@ -186,7 +186,7 @@ def inverse_kinematics(joints: np.ndarray, skeleton: Skeleton | None = None, fit
     )
 
 
-def pose_bodies(motion, ik: IKResult | None = None) -> np.ndarray:
+def pose_bodies(motion, ik: IKResult | None = None, fk: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """World transforms of the humanoid's 24 bodies posed by a motion.
 
     Body origins are the motion's joint positions (exactly, for the joints it has); the hands of a
@@ -196,13 +196,16 @@ def pose_bodies(motion, ik: IKResult | None = None) -> np.ndarray:
     Args:
         motion: a ``morph_warp.motion.Motion``.
         ik: ``inverse_kinematics(motion.joints)`` when the caller already has it.
+        fk: ``forward_kinematics(motion.rotations, motion.root_translation, motion.skeleton)`` when the caller
+            already has it (motions with rotations).
 
     Returns:
         (T, 24, 7) float64 transforms (px, py, pz, qx, qy, qz, qw), world Z-up metres.
     """
     sk = motion.skeleton
     if motion.rotations is not None:
-        g, p = forward_kinematics(motion.rotations, motion.root_translation, sk)
+        g, p = fk if fk is not None else forward_kinematics(motion.rotations, motion.root_translation, sk)
+        p = p.copy()
     else:
         ik = ik or inverse_kinematics(motion.joints, sk)
         g = ik.global_rotations.astype(np.float64)

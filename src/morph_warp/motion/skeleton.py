@@ -59,6 +59,21 @@ class Skeleton:
             p[j] = self.offsets[j] + (p[pj] if pj >= 0 else 0.0)
         return p
 
+    def depth_levels(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """The non-root joints grouped by depth in the tree: per depth 1, 2, ..., (joints, their parents), int arrays.
+
+        Every parent of a level is in an earlier level (or is a root), so kinematics can handle a whole level at once.
+        """
+        depth = np.zeros(self.joint_count, dtype=np.int64)
+        for j in range(self.joint_count):
+            pj = self.parents[j]
+            depth[j] = depth[pj] + 1 if pj >= 0 else 0
+        levels = []
+        for d in range(1, int(depth.max(initial=0)) + 1):
+            joints = np.nonzero(depth == d)[0]
+            levels.append((joints, np.asarray(self.parents, dtype=np.int64)[joints]))
+        return tuple(levels)
+
     def subset(self, count: int) -> "Skeleton":
         """The first ``count`` joints (e.g. 22 for HumanML3D); they must form a closed tree."""
         if np.any(self.parents[:count] >= count):

@@ -314,14 +314,15 @@ def local_rotations(global_rotations: np.ndarray, parents) -> np.ndarray:
 
     g = quat.normalize(np.asarray(global_rotations, np.float64))
     local = g.copy()
-    for j, parent in enumerate(parents):
-        if parent >= 0:
-            local[:, j] = quat.multiply(quat.conjugate(g[:, parent]), g[:, j])
+    parents = np.asarray(parents)
+    child = np.nonzero(parents >= 0)[0]
+    local[:, child] = quat.multiply(quat.conjugate(g[:, parents[child]]), g[:, child])
     return local
 
 
 def refined_motion(sim: SimulatedClip, control_hz: float, fps: float, frames: int, name: str = "", condition: str = ""):
-    """The simulated motion at the input's rate, as (Motion on the SMPL neutral skeleton, body_q (T', 24, 7)).
+    """The simulated motion at the input's rate, as (Motion on the SMPL neutral skeleton, body_q (T', 24, 7),
+    its forward kinematics (global rotations (T', 24, 4), positions (T', 24, 3)), float64).
 
     The body orientations give the local rotations and body 0 the root translation at the policy
     rate; they are resampled to ``fps`` (slerp / linear, ``motion.resample``) and the joints are their
@@ -344,14 +345,14 @@ def refined_motion(sim: SimulatedClip, control_hz: float, fps: float, frames: in
     rotations, root = m.rotations[idx].astype(np.float64), m.root_translation[idx].astype(np.float64)
     g, p = forward_kinematics(rotations, root, sk)
     motion = Motion(joints=p, fps=fps, rotations=rotations, root_translation=root, skeleton=sk, name=name, condition=condition)
-    return motion, np.concatenate([p, g], axis=-1).astype(np.float32)
+    return motion, np.concatenate([p, g], axis=-1).astype(np.float32), (g, p)
 
 
-def _metrics_or_none(motion, device: str = "cpu") -> dict | None:
+def _metrics_or_none(motion, device: str = "cpu", fk=None) -> dict | None:
     from morph_warp.metrics import motion_metrics
     from morph_warp.metrics.physical import MIN_FRAMES
 
-    return motion_metrics(motion, device=device) if motion.frame_count >= MIN_FRAMES else None
+    return motion_metrics(motion, device=device, fk=fk) if motion.frame_count >= MIN_FRAMES else None
 
 
 def prepare_input(motion, max_tilt_deg: float, control_hz: float, metric_device: str = "cpu"):
@@ -381,11 +382,11 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
     from morph_warp.metrics import mpjpe_mm
     from morph_warp.motion.formats.refined import RefinedClip
 
-    refined, body_q = refined_motion(sim, control_hz, motion.fps, motion.frame_count, motion.name, motion.condition)
+    refined, body_q, fk = refined_motion(sim, control_hz, motion.fps, motion.frame_count, motion.name, motion.condition)
     t = refined.frame_count
     error = mpjpe_mm(preprocessed.joints[:t], refined.joints, device=metric_device)
     accepted = (not sim.failed) and error < 1000.0 * tau_m
-    metrics_refined = _metrics_or_none(refined, metric_device)
+    metrics_refined = _metrics_or_none(refined, metric_device, fk)
     return RefinedClip(
         name=motion.name, condition=motion.condition, fps=motion.fps, input_joints=motion.joints,
         refined_joints=refined.joints, refined_body_q=body_q, refined_rotations=refined.rotations,
