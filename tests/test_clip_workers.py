@@ -1,5 +1,5 @@
-"""Refine's per-clip host stages in worker processes (``pipeline.clip_workers``): the same results as in
-this process, in order, with progress; the automatic worker count; a bad ``--workers``."""
+"""Refine's per-clip host stages and, on CPU, its simulation batches in worker processes (``pipeline.clip_workers``):
+the same results as in this process, in order, with progress; the automatic worker count; a bad ``--workers``."""
 
 import numpy as np
 import pytest
@@ -30,8 +30,9 @@ def refined_both(tiny_checkpoint):
     policy = load_policy(tiny_checkpoint)
     clips = _clips()
     seen = []
-    here = refine_motions(clips, policy, batch=4, workers=1)
-    pooled = refine_motions(clips, policy, batch=4, workers=2, progress=lambda stage, n: seen.append((stage, n)))
+    # batches of 2 clips: on CPU the pool simulates the two batches too, each in an env of 2 worlds
+    here = refine_motions(clips, policy, batch=2, workers=1)
+    pooled = refine_motions(clips, policy, batch=2, workers=2, progress=lambda stage, n: seen.append((stage, n)))
     return here, pooled, seen
 
 
@@ -43,12 +44,17 @@ def test_two_processes_give_the_same_selection_and_metrics_in_order(refined_both
         assert a.mpjpe_mm == b.mpjpe_mm and a.accepted == b.accepted and a.failed == b.failed
         assert a.metrics_before == b.metrics_before and a.metrics_after == b.metrics_after
         np.testing.assert_array_equal(a.refined_joints, b.refined_joints)
+    for a, b in zip(here.simulated, pooled.simulated):
+        np.testing.assert_array_equal(a.body_q, b.body_q)
+    assert here.stats["worlds"] == pooled.stats["worlds"] == 2
+    assert pooled.timings["env_build_s"] == 0.0 < here.timings["env_build_s"]  # the pool built one env per batch
 
 
 def test_progress_counts_every_clip_of_both_host_stages(refined_both):
     _, _, seen = refined_both
-    for stage in ("prepare", "select"):
+    for stage in ("prepare", "simulate", "select"):
         assert sum(n for s, n in seen if s == stage) == 3
+    assert [n for s, n in seen if s == "simulate"] == [2, 1]  # one report per simulated batch
 
 
 def test_bad_worker_count_is_an_input_error(tiny_checkpoint):
@@ -58,3 +64,12 @@ def test_bad_worker_count_is_an_input_error(tiny_checkpoint):
 
     with pytest.raises(InputError, match="--workers"):
         refine_motions(_clips(1), load_policy(tiny_checkpoint), workers=0)
+
+
+def test_an_input_error_crosses_from_a_worker_unchanged():
+    import pickle
+
+    from morph_warp.errors import InputError
+
+    err = pickle.loads(pickle.dumps(InputError("policy.pt", "the policy takes 3 observations")))
+    assert isinstance(err, InputError) and err.path == "policy.pt" and str(err) == "policy.pt: the policy takes 3 observations"

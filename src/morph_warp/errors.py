@@ -13,3 +13,7 @@ class InputError(Exception):
         self.path = None if path is None else str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}" if self.path else problem)
+
+    def __reduce__(self):
+        # rebuilt from (path, problem), so that it crosses from a worker process unchanged
+        return (type(self), (self.path, self.problem))

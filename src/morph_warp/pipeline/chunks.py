@@ -116,16 +116,10 @@ def unit_count(motions, hz: float, chunk_s: float | None, overlap_s: float) -> i
 
 def split_reference(reference, units):
     """A ``ReferenceClips`` with one clip per unit: its frames sliced from its clip in ``reference``."""
-    from morph_warp.sim.reference import ReferenceClips
+    from morph_warp.sim.reference import slice_clips
 
-    frames = np.concatenate([np.arange(reference.clip_start[u.clip] + u.start, reference.clip_start[u.clip] + u.stop)
-                             for u in units])
-    lengths = np.array([u.length for u in units], np.int32)
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)
-    sliced = {k: np.ascontiguousarray(getattr(reference, k)[frames])
-              for k in ("body_pos", "body_rot", "body_vel", "body_angvel", "joint_q", "joint_qd")}
-    names = tuple(f"{reference.names[u.clip]}@{u.start}" for u in units)
-    return ReferenceClips(**sliced, clip_start=starts, clip_length=lengths, fps=reference.fps, names=names)
+    return slice_clips(reference, [(u.clip, u.start, u.stop) for u in units],
+                       [f"{reference.names[u.clip]}@{u.start}" for u in units])
 
 
 def blend_weights(overlap: int) -> np.ndarray:

@@ -8,6 +8,9 @@ independent per clip, so a :class:`ClipPool` spreads them over processes.
 Workers are started with ``spawn`` (a fork would copy the parent's CUDA state, which a child may not
 use) and import only numpy, Warp and this package; each compiles nothing new (the Warp kernel cache
 is shared on disk). Starting them costs about a second, so small inputs run in this process.
+
+On CPU the same processes also simulate refine's batches (``refine.simulate``): Warp runs a CPU kernel on one
+core, so batches in parallel processes use the machine's other cores.
 """
 
 from __future__ import annotations
@@ -77,9 +80,15 @@ class ClipPool:
 
 
 def _init_worker() -> None:
+    import atexit
+
     from morph_warp.kernels.runtime import init_warp
 
     init_warp()
+    # Registered last, so it runs first at the worker's exit: it skips the interpreter's teardown, which after a
+    # simulation (hundreds of loaded Warp modules) took 3 s a process on CPU. A worker holds no files or streams
+    # of its own, and the pool has received every result before it tells the workers to stop.
+    atexit.register(os._exit, 0)
 
 
 def _call(job):

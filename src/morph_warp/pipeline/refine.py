@@ -253,8 +253,54 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
     return out
 
 
+def _batch_clips(ids: np.ndarray, worlds: int) -> np.ndarray:
+    """(worlds,) int32 clip of every world for a batch of clip ids: the spare worlds repeat the first clip."""
+    return np.concatenate([ids, np.full(worlds - len(ids), ids[0])]).astype(np.int32)
+
+
+def _check_policy_fits(env, policy) -> None:
+    if (env.observation_size, env.action_size) != (policy.observation_size, policy.action_size):
+        raise InputError(policy.path, f"the policy takes {policy.observation_size} observations and gives {policy.action_size} "
+                                      f"actions; this humanoid has {env.observation_size} and {env.action_size}")
+
+
+def simulate_batch_alone(reference, policy, device: str, worlds: int, seed: int, record: bool) -> tuple[list[SimulatedClip], int]:
+    """One batch of :func:`simulate` in an env of its own: every clip of ``reference`` (at most ``worlds``)
+    in an env of ``worlds`` worlds. A worker process of :func:`simulate` runs this; its results equal those
+    of the batch in a single-process run with the same world count (the env's worlds restart from their
+    reference states at each batch, so an env that simulated other batches before gives the same numbers).
+    Returns (its SimulatedClips, world-steps whose solver capacity overflowed)."""
+    import torch
+    import warp as wp
+
+    from morph_warp.sim.env import ImitationEnv
+
+    torch.set_num_threads(1)  # one core per worker: the pool's processes share the machine
+    wp.config.enable_backward = False
+    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
+    _check_policy_fits(env, policy)
+    ids = np.arange(reference.clip_count)
+    clips = _simulate_batch(env, policy, _batch_clips(ids, worlds), len(ids), record)
+    return clips, env.take_overflow_steps()
+
+
+def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, step: int, seed: int, record: bool,
+                              progress=None) -> tuple[list[SimulatedClip], int]:
+    """Every batch of ``step`` clips of ``reference`` in the worker processes of ``pool`` (a
+    ``clip_workers.ClipPool``), one env per batch; ``progress(clips)`` hears each finished batch.
+    Returns (SimulatedClips in clip order, overflowed world-steps over all batches)."""
+    from morph_warp.sim.reference import select_clips
+
+    starts = list(range(0, reference.clip_count, step))
+    jobs = [(select_clips(reference, np.arange(a, min(a + step, reference.clip_count))), policy, device, worlds, seed, record)
+            for a in starts]
+    sizes = iter([job[0].clip_count for job in jobs])
+    batches = pool.map(simulate_batch_alone, jobs, None if progress is None else (lambda: progress(next(sizes))))
+    return [clip for batch, _ in batches for clip in batch], sum(overflow for _, overflow in batches)
+
+
 def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: int = 0, record: bool = False,
-             progress=None, world_count: int | None = None) -> tuple[list[SimulatedClip], dict]:
+             progress=None, world_count: int | None = None, pool=None) -> tuple[list[SimulatedClip], dict]:
     """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
 
     Args:
@@ -268,6 +314,11 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         world_count: worlds of the env (default min(batch, clip count)); a shard of a sharded run
             passes the unsharded run's, so its batches are simulated exactly as there
             (``pipeline.shards``). Batches of fewer clips repeat their first clip in the spare worlds.
+        pool: optional ``clip_workers.ClipPool``. On CPU, with more than one process and more than one batch,
+            the batches are simulated in its processes at once, each in an env of the same world count
+            (:func:`simulate_batch_alone`): the same results as in this process, in about 1/processes of
+            the time (Warp runs a CPU kernel on one core). ``env_build_s`` is then 0 and the builds are in
+            ``simulate_s``.
 
     Returns:
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
@@ -286,18 +337,21 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
     wp.config.enable_backward = False
     clip_count = reference.clip_count
     worlds = max(1, min(int(batch), clip_count)) if world_count is None else max(1, int(world_count))
+    step = min(worlds, max(1, int(batch)))
     t0 = time.perf_counter()
+    if pool is not None and pool.workers > 1 and str(device) == "cpu" and clip_count > step:
+        results, overflow = _simulate_batches_in_pool(pool, reference, policy, device, worlds, step, seed, record, progress)
+        buffer_frames = max(int(reference.clip_length[a:a + step].max()) * worlds for a in range(0, clip_count, step))
+        return results, {"env_build_s": 0.0, "simulate_s": time.perf_counter() - t0, "worlds": worlds,
+                         "trajectory_frames": buffer_frames, "overflow_world_steps": overflow}
     env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
-    if (env.observation_size, env.action_size) != (policy.observation_size, policy.action_size):
-        raise InputError(policy.path, f"the policy takes {policy.observation_size} observations and gives {policy.action_size} "
-                                      f"actions; this humanoid has {env.observation_size} and {env.action_size}")
+    _check_policy_fits(env, policy)
     t1 = time.perf_counter()
     results: list[SimulatedClip] = []
-    step = min(worlds, max(1, int(batch)))
     buffer_frames = 0
     for start in range(0, clip_count, step):
         ids = np.arange(start, min(start + step, clip_count))
-        clips = np.concatenate([ids, np.full(worlds - len(ids), ids[0])]).astype(np.int32)
+        clips = _batch_clips(ids, worlds)
         buffer_frames = max(buffer_frames, int(reference.clip_length[ids].max()) * worlds)  # _simulate_batch's buffer
         results += _simulate_batch(env, policy, clips, len(ids), record, progress)
     t2 = time.perf_counter()
@@ -421,7 +475,9 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         chunk_overlap_s: overlap of consecutive chunks, seconds (at most half a chunk).
         warn: ``fn(line)`` told when the worlds are halved after an out-of-memory error (default: stderr).
         workers: processes for the per-clip host stages (preprocess and input metrics; selection and
-            output metrics), ``pipeline.clip_workers``; None: 1 below 256 clips, else up to 8 CPUs.
+            output metrics), ``pipeline.clip_workers``; None: 1 below 256 clips, else up to 8 CPUs. On
+            CPU they also simulate the batches (of ``batch`` worlds) in parallel, one env per batch, with
+            the results of a single process (:func:`simulate`).
 
     Returns:
         A :class:`RefineResult`.
@@ -467,7 +523,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         t1 = time.perf_counter()
         simulated, sim_info, worlds, retries = _simulate_with_fallback(
             sim_reference, policy, device, batch, seed, record, world_count, len(motions),
-            lambda count: report("simulate", count), warn or batching.warn_stderr)
+            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool)
         if split:
             simulated = chunks.stitch_all(simulated, units, reference)
         overflow = int(sim_info.get("overflow_world_steps", 0))
@@ -491,12 +547,12 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
 
 
 def _simulate_with_fallback(reference, policy, device, batch, seed, record, world_count, clip_count, progress, warn,
-                            simulate_fn=None):
+                            simulate_fn=None, pool=None):
     """:func:`simulate` of every unit of ``reference``, halving the worlds after an out-of-memory error.
 
     ``progress(count)`` hears clips (``clip_count`` in all; units are counted in proportion), never
     more than once for the same work when an attempt is repeated. ``simulate_fn`` replaces
-    :func:`simulate` (same signature; tests give it a memory limit).
+    :func:`simulate` (same signature; tests give it a memory limit). ``pool``: see :func:`simulate`.
 
     Returns:
         (SimulatedClips per unit, simulate's info dict, the worlds that ran, how many retries).
@@ -521,7 +577,8 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
 
         # n worlds: the same env and batches as a run with batch n (a shard's env size shrinks likewise)
         return (simulate_fn or simulate)(reference, policy, device=device, batch=min(int(batch), n), seed=seed,
-                                         record=record, progress=on_units, world_count=None if world_count is None else n)
+                                         record=record, progress=on_units, world_count=None if world_count is None else n,
+                                         pool=pool)
 
     retries = [0]
 

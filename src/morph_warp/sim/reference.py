@@ -97,6 +97,26 @@ def prepare_clip(motion: Motion, fps: float) -> dict:
     return dict(body_pos=p, body_rot=g, body_vel=_derivative(p, fps), body_angvel=omega, joint_q=jq, joint_qd=jqd)
 
 
+FRAME_ARRAYS = ("body_pos", "body_rot", "body_vel", "body_angvel", "joint_q", "joint_qd")
+"""the per-frame arrays of ``ReferenceClips``"""
+
+
+def slice_clips(reference: ReferenceClips, spans, names) -> ReferenceClips:
+    """A ``ReferenceClips`` of frames [start, stop) of clip ``clip`` for each (clip, start, stop) in ``spans``,
+    in that order, named ``names``."""
+    frames = np.concatenate([np.arange(reference.clip_start[c] + a, reference.clip_start[c] + b) for c, a, b in spans])
+    lengths = np.array([b - a for _, a, b in spans], np.int32)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)
+    sliced = {k: np.ascontiguousarray(getattr(reference, k)[frames]) for k in FRAME_ARRAYS}
+    return ReferenceClips(**sliced, clip_start=starts, clip_length=lengths, fps=reference.fps, names=tuple(names))
+
+
+def select_clips(reference: ReferenceClips, ids) -> ReferenceClips:
+    """The clips ``ids`` of ``reference`` (whole, in that order, same names)."""
+    return slice_clips(reference, [(int(c), 0, int(reference.clip_length[c])) for c in ids],
+                       [reference.names[int(c)] for c in ids])
+
+
 def build_reference(motions: list[Motion], fps: float = 30.0) -> ReferenceClips:
     """Concatenate clips at the control rate. Clips shorter than 2 frames at ``fps`` are refused."""
     return join_clips([prepare_clip(m, fps) for m in motions], [m.name for m in motions], fps)
