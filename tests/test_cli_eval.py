@@ -82,3 +82,16 @@ def test_console_script_exit_code(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "morph_warp", "eval", str(bad)], capture_output=True, text=True)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_console_script_leaves_complete_outputs_after_skipping_teardown(tmp_path):
+    """With Warp loaded, ``morph-warp`` exits through ``os._exit`` (cli.main.run): the table written to a pipe and
+    the JSON report must be complete, and the exit code must be main's."""
+    import json
+
+    report = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, "-m", "morph_warp", "eval", str(SAMPLE), "--json", str(report)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1].split()[0] == "mean"
+    assert json.loads(report.read_text())

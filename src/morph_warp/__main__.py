@@ -1,3 +1,3 @@
-from morph_warp.cli.main import main
+from morph_warp.cli.main import run
 
-raise SystemExit(main())
+run()

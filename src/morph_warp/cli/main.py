@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from morph_warp import __version__
@@ -40,5 +41,25 @@ def main(argv=None) -> int:
         return 130
 
 
+def run(argv=None) -> None:
+    """The console entry point: :func:`main`, then exit with its code.
+
+    Once Warp is loaded, the process leaves with ``os._exit`` after flushing stdout and stderr: the
+    interpreter's teardown of the loaded Warp modules took 2.4 s of a 10.6 s ``morph-warp refine`` of the
+    bundled sample on CPU, after the last line was printed. Every output is complete by then (files are
+    written to a temporary name and renamed, rerun recordings are flushed and disconnected, worker pools
+    and process groups are shut down before ``main`` returns). An exception from ``main`` exits normally.
+    """
+    code = main(argv)
+    if "warp" in sys.modules:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe: nothing more can be written anyway
+                pass
+        os._exit(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run()
