@@ -89,9 +89,12 @@ def test_console_script_leaves_complete_outputs_after_skipping_teardown(tmp_path
     the JSON report must be complete, and the exit code must be main's."""
     import json
 
+    import os
+
     report = tmp_path / "r.json"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONUNBUFFERED", "MORPH_WARP_FULL_EXIT")}
     proc = subprocess.run([sys.executable, "-m", "morph_warp", "eval", str(SAMPLE), "--json", str(report)],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, env=env)  # buffered stdout: only the flush gets it out
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1].split()[0] == "mean"
     assert json.loads(report.read_text())

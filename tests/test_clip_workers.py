@@ -47,6 +47,7 @@ def test_two_processes_give_the_same_selection_and_metrics_in_order(refined_both
     for a, b in zip(here.simulated, pooled.simulated):
         np.testing.assert_array_equal(a.body_q, b.body_q)
     assert here.stats["worlds"] == pooled.stats["worlds"] == 2
+    assert here.stats["overflow_world_steps"] == pooled.stats["overflow_world_steps"]
     assert pooled.timings["env_build_s"] == 0.0 < here.timings["env_build_s"]  # the pool built one env per batch
 
 
@@ -73,3 +74,14 @@ def test_an_input_error_crosses_from_a_worker_unchanged():
 
     err = pickle.loads(pickle.dumps(InputError("policy.pt", "the policy takes 3 observations")))
     assert isinstance(err, InputError) and err.path == "policy.pt" and str(err) == "policy.pt: the policy takes 3 observations"
+
+
+def test_a_dead_worker_is_a_one_line_error():
+    """A worker that dies (as when the kernel kills it for memory) ends the map with an InputError, not a traceback."""
+    import os
+
+    from morph_warp.errors import InputError
+
+    with clip_workers.ClipPool(2) as pool:
+        with pytest.raises(InputError, match="worker process of 2 died"):
+            pool.map(os.abort, [(), ()])

@@ -46,6 +46,11 @@ def test_fk_by_tree_levels_equals_joint_by_joint_chaining(random_pose, joint_cou
     for joints, parents in levels:
         assert set(parents.tolist()) <= seen
         seen |= set(joints.tolist())
+    from morph_warp.motion.skeleton import Skeleton
+
+    swapped = Skeleton(sk.names, np.array([-1, 2, 0] + list(sk.parents[3:])), sk.offsets)  # joint 1 before its parent 2
+    with pytest.raises(ValueError, match="parent must come before"):
+        swapped.depth_levels()
 
 
 @pytest.mark.parametrize("joint_count", [24, 22])
@@ -89,6 +94,26 @@ def test_pose_bodies_keeps_joint_positions(random_pose):
         cos = np.sum(forearm * hand_dir, -1) / np.linalg.norm(forearm, axis=-1) / np.linalg.norm(hand_dir, axis=-1)
         rest = sk.offsets[wrist] @ sk.offsets[hand] / np.linalg.norm(sk.offsets[wrist]) / np.linalg.norm(sk.offsets[hand])
         np.testing.assert_allclose(cos, rest, atol=1e-4)
+
+
+def test_pose_bodies_with_the_callers_fk_leaves_it_alone_and_metrics_see_the_rotations_residual(random_pose):
+    """A rotation motion whose joints are not its FK: pose_bodies places the bodies at the joints, the caller's FK
+    arrays stay as they were, and motion_metrics reports the distance between joints and FK as the IK residual."""
+    from morph_warp.metrics import motion_metrics
+
+    rot, root = random_pose
+    _, p = forward_kinematics(rot, root)
+    joints = p + np.array([0.0, 0.0, 0.01])  # 1 cm above the skeleton's FK
+    m = Motion(joints=joints, fps=30, rotations=rot, root_translation=root)
+    fk = forward_kinematics(m.rotations, m.root_translation, m.skeleton)  # as motion_metrics computes it
+    before = (fk[0].copy(), fk[1].copy())
+    bodies = pose_bodies(m, fk=fk)
+    np.testing.assert_array_equal(fk[0], before[0])
+    np.testing.assert_array_equal(fk[1], before[1])
+    np.testing.assert_allclose(bodies[..., :3], joints)
+    np.testing.assert_array_equal(bodies, pose_bodies(m))
+    for given in (None, fk):
+        assert motion_metrics(m, fk=given)["ik_residual_mm"] == pytest.approx(10.0, abs=1e-6)
 
 
 def test_ik_residual_on_real_mdm_clips_is_bounded(shared_data):

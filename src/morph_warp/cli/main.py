@@ -44,19 +44,29 @@ def main(argv=None) -> int:
 def run(argv=None) -> None:
     """The console entry point: :func:`main`, then exit with its code.
 
-    Once Warp is loaded, the process leaves with ``os._exit`` after flushing stdout and stderr: the
+    Once Warp is loaded, the process leaves with ``os._exit`` after flushing Python's and C's stdio: the
     interpreter's teardown of the loaded Warp modules took 2.4 s of a 10.6 s ``morph-warp refine`` of the
     bundled sample on CPU, after the last line was printed. Every output is complete by then (files are
     written to a temporary name and renamed, rerun recordings are flushed and disconnected, worker pools
-    and process groups are shut down before ``main`` returns). An exception from ``main`` exits normally.
+    and process groups are shut down before ``main`` returns). The normal exit is kept under a profiler or
+    tracer (cProfile, coverage write their files at exit), with ``MORPH_WARP_FULL_EXIT=1``, and when
+    ``main`` raises.
     """
     code = main(argv)
-    if "warp" in sys.modules:
+    fast = ("warp" in sys.modules and sys.getprofile() is None and sys.gettrace() is None
+            and os.environ.get("MORPH_WARP_FULL_EXIT", "") in ("", "0"))
+    if fast:
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()
             except (OSError, ValueError):  # a closed pipe: nothing more can be written anyway
                 pass
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)  # what native code printed into C's buffers
+        except (OSError, AttributeError):
+            pass
         os._exit(code)
     raise SystemExit(code)
 

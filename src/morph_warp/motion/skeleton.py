@@ -63,7 +63,12 @@ class Skeleton:
         """The non-root joints grouped by depth in the tree: per depth 1, 2, ..., (joints, their parents), int arrays.
 
         Every parent of a level is in an earlier level (or is a root), so kinematics can handle a whole level at once.
+
+        Raises:
+            ValueError: a joint's parent does not come before it.
         """
+        if np.any(np.asarray(self.parents) >= np.arange(self.joint_count)):
+            raise ValueError("every joint's parent must come before it")
         depth = np.zeros(self.joint_count, dtype=np.int64)
         for j in range(self.joint_count):
             pj = self.parents[j]

@@ -6,11 +6,13 @@ clips they took 24 s against 5.5 s of GPU simulation (H100, ``benchmarks/RESULTS
 independent per clip, so a :class:`ClipPool` spreads them over processes.
 
 Workers are started with ``spawn`` (a fork would copy the parent's CUDA state, which a child may not
-use) and import only numpy, Warp and this package; each compiles nothing new (the Warp kernel cache
-is shared on disk). Starting them costs about a second, so small inputs run in this process.
+use) and import only numpy, Warp and this package; they load compiled kernels from Warp's kernel cache
+on disk. Starting them costs about a second, so small inputs run in this process.
 
 On CPU the same processes also simulate refine's batches (``refine.simulate``): Warp runs a CPU kernel on one
-core, so batches in parallel processes use the machine's other cores.
+core, so batches in parallel processes use the machine's other cores. Each holds an env of ``--batch``
+worlds, so the memory of the simulation grows with the number of workers. On a cold kernel cache every
+worker compiles the simulation's kernels itself (the parent builds no env on that path).
 """
 
 from __future__ import annotations
@@ -72,10 +74,18 @@ class ClipPool:
                 out.append(fn(*item))
                 tick()
             return out
+        from concurrent.futures.process import BrokenProcessPool
+
+        from morph_warp.errors import InputError
+
         chunk = max(1, len(items) // (4 * self.workers))
-        for result in self._pool.map(_call, [(fn, item) for item in items], chunksize=chunk):
-            out.append(result)
-            tick()
+        try:
+            for result in self._pool.map(_call, [(fn, item) for item in items], chunksize=chunk):
+                out.append(result)
+                tick()
+        except BrokenProcessPool:
+            raise InputError("--workers", f"a worker process of {self.workers} died (killed for memory?); "
+                                          "try fewer --workers or a smaller --batch") from None
         return out
 
 

@@ -316,9 +316,10 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
             (``pipeline.shards``). Batches of fewer clips repeat their first clip in the spare worlds.
         pool: optional ``clip_workers.ClipPool``. On CPU, with more than one process and more than one batch,
             the batches are simulated in its processes at once, each in an env of the same world count
-            (:func:`simulate_batch_alone`): the same results as in this process, in about 1/processes of
-            the time (Warp runs a CPU kernel on one core). ``env_build_s`` is then 0 and the builds are in
-            ``simulate_s``.
+            (:func:`simulate_batch_alone`): the same results as in this process (bit for bit in the tests;
+            the workers run the policy on one torch thread, which would matter only if torch's CPU matrix
+            products rounded differently by thread count), in about 1/processes of the time (Warp runs a
+            CPU kernel on one core). ``env_build_s`` is then 0 and the builds are in ``simulate_s``.
 
     Returns:
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
