@@ -78,8 +78,9 @@ def add_parser(sub) -> None:
                         "at most half of --chunk-seconds (default: 2)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="processes for the per-clip host work (preprocessing, metrics, selection) and, with "
-                        "--device cpu, for simulating the batches of --batch clips in parallel (same output as one "
-                        "process; e.g. --batch 64 --workers 4 for 256 clips on 4 cores); "
+                        "--device cpu, for simulating the batches of --batch clips in parallel (the output of one "
+                        "process with the same --batch; each worker holds a batch of worlds in memory; e.g. "
+                        "--batch 64 --workers 4 for 256 clips on 4 cores); "
                         "default: 1 below 256 clips, else min(CPUs, 8)")
     p.add_argument("--shard", metavar="I/N", default=None,
                    help="refine only shard I of N (blocks of --batch clips, block b to shard b mod N) into "
