@@ -284,19 +284,17 @@ def simulate_batch_alone(reference, policy, device: str, worlds: int, seed: int,
     return clips, env.take_overflow_steps()
 
 
-def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, step: int, seed: int, record: bool,
-                              progress=None) -> tuple[list[SimulatedClip], int]:
-    """Every batch of ``step`` clips of ``reference`` in the worker processes of ``pool`` (a
-    ``clip_workers.ClipPool``), one env per batch; ``progress(clips)`` hears each finished batch.
+def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, batches: list[np.ndarray], seed: int,
+                              record: bool, progress=None) -> tuple[list[SimulatedClip], int]:
+    """Every batch (clip ids) of ``reference`` in the worker processes of ``pool`` (a ``clip_workers.ClipPool``),
+    one env per batch; ``progress(clips)`` hears each finished batch.
     Returns (SimulatedClips in clip order, overflowed world-steps over all batches)."""
     from morph_warp.sim.reference import select_clips
 
-    starts = list(range(0, reference.clip_count, step))
-    jobs = [(select_clips(reference, np.arange(a, min(a + step, reference.clip_count))), policy, device, worlds, seed, record)
-            for a in starts]
-    sizes = iter([job[0].clip_count for job in jobs])
-    batches = pool.map(simulate_batch_alone, jobs, None if progress is None else (lambda: progress(next(sizes))))
-    return [clip for batch, _ in batches for clip in batch], sum(overflow for _, overflow in batches)
+    jobs = [(select_clips(reference, ids), policy, device, worlds, seed, record) for ids in batches]
+    sizes = iter([len(ids) for ids in batches])
+    done = pool.map(simulate_batch_alone, jobs, None if progress is None else (lambda: progress(next(sizes))))
+    return [clip for batch, _ in done for clip in batch], sum(overflow for _, overflow in done)
 
 
 def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: int = 0, record: bool = False,
@@ -339,22 +337,20 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
     clip_count = reference.clip_count
     worlds = max(1, min(int(batch), clip_count)) if world_count is None else max(1, int(world_count))
     step = min(worlds, max(1, int(batch)))
+    batches = [np.arange(start, min(start + step, clip_count)) for start in range(0, clip_count, step)]
+    buffer_frames = max((int(reference.clip_length[ids].max()) * worlds for ids in batches), default=0)  # _simulate_batch's buffer
     t0 = time.perf_counter()
-    if pool is not None and pool.workers > 1 and str(device) == "cpu" and clip_count > step:
-        results, overflow = _simulate_batches_in_pool(pool, reference, policy, device, worlds, step, seed, record, progress)
-        buffer_frames = max(int(reference.clip_length[a:a + step].max()) * worlds for a in range(0, clip_count, step))
+    if pool is not None and pool.workers > 1 and str(device) == "cpu" and len(batches) > 1:
+        results, overflow = _simulate_batches_in_pool(pool, reference, policy, device, worlds, batches, seed, record,
+                                                      progress)
         return results, {"env_build_s": 0.0, "simulate_s": time.perf_counter() - t0, "worlds": worlds,
                          "trajectory_frames": buffer_frames, "overflow_world_steps": overflow}
     env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
     _check_policy_fits(env, policy)
     t1 = time.perf_counter()
     results: list[SimulatedClip] = []
-    buffer_frames = 0
-    for start in range(0, clip_count, step):
-        ids = np.arange(start, min(start + step, clip_count))
-        clips = _batch_clips(ids, worlds)
-        buffer_frames = max(buffer_frames, int(reference.clip_length[ids].max()) * worlds)  # _simulate_batch's buffer
-        results += _simulate_batch(env, policy, clips, len(ids), record, progress)
+    for ids in batches:
+        results += _simulate_batch(env, policy, _batch_clips(ids, worlds), len(ids), record, progress)
     t2 = time.perf_counter()
     return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1, "worlds": worlds, "trajectory_frames": buffer_frames,
                      "overflow_world_steps": env.take_overflow_steps()}
