@@ -1,4 +1,5 @@
-"""How far the training references lie outside the humanoid's joint limits, and what that costs in body error.
+"""How far the training references lie outside the humanoid's joint limits, what that costs in body error, and how
+often their hinge angles jump between frames.
 
     python benchmarks/reference_limits.py --set shared=DATA/mdm_dance,DATA/mdm_text --set proc=PROC/clips
 
@@ -8,7 +9,11 @@ leave their limits, and the PD targets are clipped into them, so even a perfect 
 reference misses the reference's bodies. Per clip: the share of hinge samples outside their limits, the mean
 summed excess per joint and frame (degrees), and the mean body-origin distance (mm) between the reference and
 the same frames with every hinge clipped into its limits (forward kinematics of the clipped angles): a floor
-under the position error a policy can reach on that clip. Per set: which hinges are outside most often.
+under the position error a policy can reach on that clip. Also the share of frame steps (1 / control rate) in which
+some hinge angle moves more than ``JUMP_RAD``: the PD targets then jump, which the simulated joints cannot follow;
+split into steps where the joint's rotation itself turns more than ``REAL_TURN_RAD`` (a jump of the motion or of the
+IK's choice of turn about a bone) and steps where only the Euler representation jumps (branch or gimbal flips).
+Per set: which hinges are outside most often.
 Writes ``benchmarks/results/<--name>.json`` and prints a table.
 """
 
@@ -26,6 +31,9 @@ if str(HERE) not in sys.path:
 
 import _report  # noqa: E402
 
+JUMP_RAD = 1.0
+REAL_TURN_RAD = 0.3
+
 
 def clip_limit_stats(clip: dict, skeleton, limits: np.ndarray) -> tuple[dict, np.ndarray]:
     """Limit statistics of one prepared reference clip and its (23, 3) per-hinge count of frames outside."""
@@ -41,9 +49,19 @@ def clip_limit_stats(clip: dict, skeleton, limits: np.ndarray) -> tuple[dict, np
     rotations, root = joint_q_to_local_rotations(clipped)
     _, pos = forward_kinematics(rotations, root, skeleton)
     err = np.linalg.norm(pos - clip["body_pos"], axis=-1).mean(-1)
+    from morph_warp.motion import quat
+    from morph_warp.motion.joint_coords import wrap_angle
+
+    steps = np.abs(wrap_angle(np.diff(hinges, axis=0))).max(-1)  # (T-1, 23)
+    local, _ = joint_q_to_local_rotations(q)
+    turn = quat.angle_between(local[1:, 1:], local[:-1, 1:])
+    jumps = steps > JUMP_RAD
+    real = jumps & (turn >= REAL_TURN_RAD)
     stats = {"frames": int(len(q)), "hinges_outside": float((excess > 1e-6).mean()),
              "mean_excess_deg": float(np.degrees(excess.sum(-1)).mean()),
-             "clipped_body_error_mm": float(1000 * err.mean()), "clipped_body_error_p95_mm": float(1000 * np.percentile(err, 95))}
+             "clipped_body_error_mm": float(1000 * err.mean()), "clipped_body_error_p95_mm": float(1000 * np.percentile(err, 95)),
+             "jump_steps": float(jumps.any(-1).mean()) if len(steps) else 0.0,
+             "jumps_real": int(real.sum()), "jumps_representation": int((jumps & ~real).sum())}
     return stats, (excess > 1e-6).sum(0)
 
 
@@ -82,15 +100,19 @@ def main() -> int:
         summary = {"clips": len(clips), "hinges_outside": float(np.mean([c["hinges_outside"] for c in clips])),
                    "mean_excess_deg": float(np.mean([c["mean_excess_deg"] for c in clips])),
                    "clipped_body_error_mm": float(np.mean(err)), "worst_clip_error_mm": float(np.max(err)),
-                   "worst_clip": clips[int(np.argmax(err))]["name"]}
+                   "worst_clip": clips[int(np.argmax(err))]["name"],
+                   "jump_steps": float(np.mean([c["jump_steps"] for c in clips])),
+                   "jumps_real": sum(c["jumps_real"] for c in clips),
+                   "jumps_representation": sum(c["jumps_representation"] for c in clips)}
         sets.append({"set": name, "paths": paths.split(","), **summary, "most_outside": worst, "per_clip": clips})
         rows.append([name, summary["clips"], summary["hinges_outside"], summary["mean_excess_deg"],
-                     summary["clipped_body_error_mm"], summary["worst_clip_error_mm"],
+                     summary["clipped_body_error_mm"], summary["worst_clip_error_mm"], summary["jump_steps"],
+                     f"{summary['jumps_real']} / {summary['jumps_representation']}",
                      ", ".join(f"{w['joint']} {w['axis']} {100 * w['frames_outside']:.0f}%" for w in worst[:3])])
     _report.print_table(["set", "clips", "hinge samples outside", "mean excess deg", "clipped body error mm",
-                         "worst clip mm", "most often outside"], rows)
+                         "worst clip mm", "steps with a hinge jump", "jumps real / repr.", "most often outside"], rows)
     payload = {"benchmark": "reference_limits", **_report.environment("cpu"),
-               "settings": {"control_hz": args.control_hz}, "sets": sets}
+               "settings": {"control_hz": args.control_hz, "jump_rad": JUMP_RAD, "real_turn_rad": REAL_TURN_RAD}, "sets": sets}
     print(f"wrote {_report.write_result(args.name, payload)}")
     return 0
 
