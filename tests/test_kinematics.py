@@ -156,38 +156,13 @@ def test_pole_twist_keeps_the_last_bent_frames_twist_through_straight_frames():
     g = quat.identity((t,))
     bone = np.tile([0.0, 0.0, -0.4], (t, 1))
     shin = np.tile([0.0, 0.0, -0.4], (t, 1))
-    shin[2:4] = [0.0, -0.4, 0.0]  # bent 90 degrees about -x: the knee's +x flexion needs the hip turned by pi
+    shin[2:4] = [0.0, -0.3, -0.25]  # bent about -x: the knee's +x flexion needs the hip turned by pi
     out = _pole_twist(g, bone, shin, np.array([1.0, 0.0, 0.0]), max_twist=np.pi)
     angle = quat.angle_between(out, g)
     np.testing.assert_allclose(angle[:2], 0.0, atol=1e-9)  # no bend yet: untwisted
     np.testing.assert_allclose(angle[2:], np.pi, atol=1e-6)  # bent, then carried through the straight frames
     capped = _pole_twist(g, bone, shin, np.array([1.0, 0.0, 0.0]), max_twist=1.0)
     np.testing.assert_allclose(quat.angle_between(capped, g)[2:], 1.0, atol=1e-6)
-
-
-def test_pole_twist_follows_a_weak_bend_only_in_part():
-    """Between _POLE_MIN_BEND_RAD and _POLE_FULL_BEND_RAD the twist moves towards the bend plane's by the fraction
-    the bend has reached: the bend normal of a nearly straight limb is noise."""
-    from morph_warp.motion import kinematics as k
-
-    bend = 0.5 * (k._POLE_MIN_BEND_RAD + k._POLE_FULL_BEND_RAD)  # half way: half the turn
-    g = quat.identity((2,))
-    bone = np.tile([0.0, 0.0, -0.4], (2, 1))
-    shin = np.tile([0.0, 0.0, -0.4], (2, 1))
-    shin[1] = 0.4 * np.array([0.0, -np.sin(bend), -np.cos(bend)])  # wants a turn of pi, as above
-    out = k._pole_twist(g, bone, shin, np.array([1.0, 0.0, 0.0]), max_twist=np.pi)
-    np.testing.assert_allclose(quat.angle_between(out, g), [0.0, 0.5 * np.pi], atol=1e-6)
-
-
-def test_follow_twist_stays_at_the_limit_it_reached():
-    """A wanted twist beyond the limit that crosses +-pi (2.9 -> -2.9 rad) stays at the limit it was at, where
-    clipping each frame on its own would flip it from +1 to -1 rad in one frame."""
-    from morph_warp.motion.kinematics import _follow_twist
-
-    out = _follow_twist(np.array([0.5, 2.9, -2.9, -0.5]), np.ones(4), max_twist=1.0)
-    np.testing.assert_allclose(out, [0.5, 1.0, 1.0, -0.5])
-    partial = _follow_twist(np.array([0.8, 0.8]), np.array([0.5, 0.5]), max_twist=np.pi)
-    np.testing.assert_allclose(partial, [0.4, 0.6])
 
 
 def test_quat_cross_matches_numpy_with_broadcasting():

@@ -7,7 +7,6 @@ G_j = G_parent * R_j and its position p_j = p_parent + G_parent * offset_j.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,35 +87,8 @@ _LIMB_CHAINS = ((1, 4, 7, (1.0, 0.0, 0.0)), (2, 5, 8, (1.0, 0.0, 0.0)),
 # the twist is kept within the limb root's range about the hinge nearest its bone (hips: z, +-1 rad;
 # shoulders: x, +-1.5 rad): beyond it the hip would break its own limit to spare the knee
 _TWIST_LIMIT_RAD = {1: 1.0, 2: 1.0, 16: 1.5, 17: 1.5}
-# the bend plane sets the twist in full from _POLE_FULL_BEND_RAD on; from _POLE_MIN_BEND_RAD (under it the plane is
-# ill-defined and the twist stays) the twist moves towards it by the fraction the bend has reached between the two.
-# A nearly straight limb's bend normal is noise, and following it fully turned the limb by over 1 rad between
-# two frames (benchmarks/reference_limits.py: on the shared clips 60 degrees cut such jumps from 265 to 161)
+# bends under this angle leave the twist as it was in the frame before (the bend plane is ill-defined)
 _POLE_MIN_BEND_RAD = np.radians(15.0)
-_POLE_FULL_BEND_RAD = np.radians(60.0)
-
-
-def _follow_twist(phi: np.ndarray, weight: np.ndarray, max_twist: float) -> np.ndarray:
-    """(T,) twist that moves each frame from the previous one (0 before the first) towards ``phi`` by ``weight``.
-
-    Args:
-        phi: (T,) wanted twist, radians.
-        weight: (T,) in [0, 1]: 0 keeps the previous frame's twist, 1 takes ``phi``.
-        max_twist: the twist is kept within +-max_twist. A wanted twist beyond it goes to the limit nearer the
-            previous frame's twist, not to the one on its own side: a wish that crosses +-pi outside the range
-            would otherwise flip from one limit to the other, a turn of 2 max_twist in one frame.
-    """
-    def wrap(x: float) -> float:  # into [-pi, pi), on Python floats: this loop runs per frame
-        return (x + math.pi) % (2.0 * math.pi) - math.pi
-
-    out = np.empty(phi.shape[0])
-    prev = 0.0
-    for t, (want, w) in enumerate(zip(phi.tolist(), weight.tolist())):
-        p = wrap(prev + w * wrap(want - prev))
-        if abs(p) > max_twist:
-            p = max_twist if abs(prev - max_twist) <= abs(prev + max_twist) else -max_twist
-        prev = out[t] = p
-    return out
 
 
 def _pole_twist(g_root: np.ndarray, bone: np.ndarray, next_bone: np.ndarray, flex_axis: np.ndarray,
@@ -128,10 +100,9 @@ def _pole_twist(g_root: np.ndarray, bone: np.ndarray, next_bone: np.ndarray, fle
         bone, next_bone: (T, 3) world vectors root -> middle and middle -> end.
         flex_axis: (3,) the middle joint's flexion axis in its rest frame (= the limb root's frame).
 
-    The wanted twist aligns the flexion axis, carried by ``g_root``, with the bend normal bone x next_bone.
-    The twist follows it in full on frames bent ``_POLE_FULL_BEND_RAD`` or more, in part on frames bent less,
-    not at all under ``_POLE_MIN_BEND_RAD`` (0 before the first bend), within +-``max_twist`` radians
-    (:func:`_follow_twist`). The turn about a bone is free: every twist reproduces the joints.
+    The twist aligns the flexion axis, carried by ``g_root``, with the bend normal bone x next_bone.
+    Frames bent less than ``_POLE_MIN_BEND_RAD`` keep the previous frame's twist (0 before the first bend);
+    the twist is clipped to +-``max_twist`` radians.
     """
     u = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-9)
     v = next_bone / np.maximum(np.linalg.norm(next_bone, axis=-1, keepdims=True), 1e-9)
@@ -141,9 +112,10 @@ def _pole_twist(g_root: np.ndarray, bone: np.ndarray, next_bone: np.ndarray, fle
     w = quat.rotate(g_root, np.broadcast_to(flex_axis, g_root.shape[:-1] + (3,)))
     w_perp = w - np.sum(w * u, -1, keepdims=True) * u
     phi = np.arctan2(np.sum(u * quat.cross(w_perp, n_hat), -1), np.sum(w_perp * n_hat, -1))
-    bend = np.arctan2(sin_bend, np.sum(u * v, -1))
-    weight = np.clip((bend - _POLE_MIN_BEND_RAD) / (_POLE_FULL_BEND_RAD - _POLE_MIN_BEND_RAD), 0.0, 1.0)
-    twist = _follow_twist(phi, weight, max_twist)
+    bent = (np.arcsin(np.clip(sin_bend, 0.0, 1.0)) >= _POLE_MIN_BEND_RAD) & (np.sum(u * v, -1) < np.cos(_POLE_MIN_BEND_RAD))
+    # the twist is relative to the untwisted aim; weakly bent frames take the last bent frame's (0 before any)
+    last_bent = np.maximum.accumulate(np.where(bent, np.arange(phi.shape[0]), -1))
+    twist = np.where(last_bent >= 0, np.clip(phi, -max_twist, max_twist)[np.maximum(last_bent, 0)], 0.0)
     return quat.normalize(quat.multiply(quat.from_axis_angle(u * twist[:, None]), g_root))
 
 
