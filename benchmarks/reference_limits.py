@@ -37,32 +37,33 @@ REAL_TURN_RAD = 0.3
 
 def clip_limit_stats(clip: dict, skeleton, limits: np.ndarray) -> tuple[dict, np.ndarray]:
     """Limit statistics of one prepared reference clip and its (23, 3) per-hinge count of frames outside."""
-    from morph_warp.motion.joint_coords import joint_q_to_local_rotations
+    from morph_warp.motion import quat
+    from morph_warp.motion.joint_coords import (HINGE_JOINT_COUNT, ROOT_COORD_COUNT, joint_q_to_local_rotations,
+                                                wrap_angle)
     from morph_warp.motion.kinematics import forward_kinematics
 
     q = clip["joint_q"]
-    hinges = q[:, 7:].reshape(len(q), 23, 3)
+    hinges = q[:, ROOT_COORD_COUNT:].reshape(len(q), HINGE_JOINT_COUNT, 3)
     lower, upper = limits[..., 0], limits[..., 1]
     excess = np.clip(lower - hinges, 0.0, None) + np.clip(hinges - upper, 0.0, None)
+    outside = excess > 1e-6
     clipped = q.copy()
-    clipped[:, 7:] = np.clip(hinges, lower, upper).reshape(len(q), -1)
+    clipped[:, ROOT_COORD_COUNT:] = np.clip(hinges, lower, upper).reshape(len(q), -1)
     rotations, root = joint_q_to_local_rotations(clipped)
     _, pos = forward_kinematics(rotations, root, skeleton)
     err = np.linalg.norm(pos - clip["body_pos"], axis=-1).mean(-1)
-    from morph_warp.motion import quat
-    from morph_warp.motion.joint_coords import wrap_angle
 
-    steps = np.abs(wrap_angle(np.diff(hinges, axis=0))).max(-1)  # (T-1, 23)
+    steps = np.abs(wrap_angle(np.diff(hinges, axis=0))).max(-1)  # (T-1, 23) largest hinge move per body and step
     local, _ = joint_q_to_local_rotations(q)
     turn = quat.angle_between(local[1:, 1:], local[:-1, 1:])
     jumps = steps > JUMP_RAD
     real = jumps & (turn >= REAL_TURN_RAD)
-    stats = {"frames": int(len(q)), "hinges_outside": float((excess > 1e-6).mean()),
+    stats = {"frames": int(len(q)), "hinges_outside": float(outside.mean()),
              "mean_excess_deg": float(np.degrees(excess.sum(-1)).mean()),
              "clipped_body_error_mm": float(1000 * err.mean()), "clipped_body_error_p95_mm": float(1000 * np.percentile(err, 95)),
              "jump_steps": float(jumps.any(-1).mean()) if len(steps) else 0.0,
              "jumps_real": int(real.sum()), "jumps_representation": int((jumps & ~real).sum())}
-    return stats, (excess > 1e-6).sum(0)
+    return stats, outside.sum(0)
 
 
 def main() -> int:
@@ -85,7 +86,7 @@ def main() -> int:
     for item in args.set:
         name, _, paths = item.partition("=")
         motions = load_motions([str(p) for p in expand_inputs(paths.split(","))])
-        clips, outside, frames = [], np.zeros((23, 3)), 0
+        clips, outside, frames = [], np.zeros(limits.shape[:2]), 0
         for m in motions:
             stats, counts = clip_limit_stats(prepare_clip(m, args.control_hz), m.skeleton, limits)
             clips.append({"name": m.name, **stats})
