@@ -83,7 +83,6 @@ def _observation(state, lib, frame, clip_last):
     p, q, v, om = state
     rpos, rrot, rvel, rang = lib
     n = p.shape[0]
-    f = frame.long()
     fn = torch.minimum(frame + 1, clip_last).long()
     hinv = _heading_inv(q[:, 0])[:, None]
     root_p = p[:, :1]
@@ -92,7 +91,7 @@ def _observation(state, lib, frame, clip_last):
     blocks = (
         _rot6(_qmul(hinv, rq)), _qrot(hinv, rp - root_p),
         _rot6(d_rot), _qrot(hinv, rp - p),
-        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[f] - om),
+        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[fn] - om),
         _rot6(_qmul(hinv, q)), _qrot(hinv, p - root_p), _qrot(hinv, v), _qrot(hinv, om),
     )
     return torch.cat([p[:, 0, 2:3]] + [b.reshape(n, -1) for b in blocks], -1)

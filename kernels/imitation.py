@@ -19,7 +19,7 @@ Observation of one world, D = B*39 + 1 float32 values, in this order (each block
   d_rot          B x 6  rotation from simulated to reference orientation, q_ref * q_sim^-1 (6-D, heading frame)
   d_pos          B x 3  reference position l+1 minus simulated position (heading frame, m)
   d_vel          B x 3  reference velocity l+1 minus simulated origin velocity (heading frame, m/s)
-  d_angvel       B x 3  reference angular velocity l minus simulated angular velocity (heading frame, rad/s)
+  d_angvel       B x 3  reference angular velocity l+1 minus simulated angular velocity (heading frame, rad/s)
   sim_rot        B x 6  simulated orientation (heading frame)
   sim_pos        B x 3  simulated position minus root position (heading frame, m)
   sim_vel        B x 3  simulated origin velocity (heading frame, m/s)
@@ -124,7 +124,7 @@ def imitation_observation_kernel(
         rp = ref_pos[f_next * B + b]
         rq = ref_rot[f_next * B + b]
         rv = ref_vel[f_next * B + b]
-        rw = ref_angvel[f * B + b]
+        rw = ref_angvel[f_next * B + b]
         writerot6_numpy(obs, w, 1 + b * 6, hinv * rq)
         write_vec3(obs, w, 1 + B * 6 + b * 3, wp.quat_rotate(hinv, rp - root_p))
         writerot6_numpy(obs, w, 1 + B * 9 + b * 6, hinv * (rq * wp.quat_inverse(q)) * wp.quat_inverse(hinv))
@@ -321,7 +321,7 @@ def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
     blocks = [
         rot6_numpy(_qmul(hinv, rq)), _qrot(hinv, rpos[fn] - root_p),
         rot6_numpy(_qmul(_qmul(hinv, _qmul(rq, _qinv(q))), _qinv(hinv))), _qrot(hinv, rpos[fn] - p),
-        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[frame] - om),
+        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[fn] - om),
         rot6_numpy(_qmul(hinv, q)), _qrot(hinv, p - root_p), _qrot(hinv, v), _qrot(hinv, om),
     ]
     return np.concatenate([p[:, 0, 2:3]] + [b.reshape(n, -1) for b in blocks], -1)

@@ -58,6 +58,36 @@ def test_observation_matches_numpy(data):
     np.testing.assert_allclose(obs.numpy(), expect, rtol=1e-4, atol=1e-4)
 
 
+
+def test_every_reference_block_reads_the_next_frame(data):
+    """The reference blocks of the observation (rot, pos, d_rot, d_pos, d_vel, d_angvel) all come from frame
+    l+1 (clipped at the clip's last frame), the frame the PD targets aim at and the reward compares with.
+    Changing any one reference array at frame l only leaves the observation unchanged; at l+1 it changes
+    exactly that array's blocks."""
+    a = _wp(data)
+    B6, B3 = 6 * B, 3 * B
+    starts = [1, 1 + B6, 1 + B * 9, 1 + B * 15, 1 + B * 18, 1 + B * 21, 1 + B * 24]
+    blocks_of = {0: (1, 3), 1: (0, 2), 2: (4,), 3: (5,)}  # ref array -> observation blocks that read it
+
+    def observe(ref):
+        obs = wp.zeros((N, K.observation_size(B)), dtype=wp.float32)
+        arrays = (wp.array(ref[0], dtype=wp.vec3), wp.array(ref[1], dtype=wp.quat),
+                  wp.array(ref[2], dtype=wp.vec3), wp.array(ref[3], dtype=wp.vec3))
+        K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], arrays, a["frame"], a["clip_last"], B, obs)
+        return obs.numpy()
+
+    base = observe(data["ref"])
+    w = int(np.flatnonzero(data["clip_last"] > data["frame"])[0])  # a world whose next frame is inside its clip
+    for k, blocks in blocks_of.items():
+        for f, changes in ((data["frame"][w], False), (data["frame"][w] + 1, True)):
+            ref = [r.copy() for r in data["ref"]]
+            rows = ref[k].reshape(F, B, -1)
+            rows[f] = _unit(rows[f] + 0.5) if k == 1 else rows[f] + 0.5
+            diff = np.abs(observe(ref)[w] - base[w]) > 1e-6
+            changed = [i for i in range(6) if diff[starts[i]:starts[i + 1]].any()]
+            assert changed == (sorted(blocks) if changes else []), (k, f, changed)
+
+
 def test_reward_matches_numpy(data):
     a = _wp(data)
     gains = (0.3, 100.0, 0.1, 0.1)  # k_rot, k_pos, k_vel, k_angvel (k_rot small so the random data gives non-zero values)
