@@ -46,6 +46,16 @@ from morph_warp.motion import quat
 
 OBS_PER_BODY = 39
 REWARD_TERMS = ("rot", "pos", "vel", "angvel", "energy")
+OBSERVATION_VERSIONS = (1, 2)
+"""2: the layout above. 1: the same, but d_angvel took the reference angular velocity of frame l instead of l+1 (a
+mistake, fixed 2026-12-17); policies trained with it keep it (``sim.env.EnvConfig.observation_version``)"""
+OBSERVATION_VERSION = 2
+
+
+def _angvel_ahead(version: int) -> int:
+    if version not in OBSERVATION_VERSIONS:
+        raise ValueError(f"observation version must be one of {OBSERVATION_VERSIONS}, got {version}")
+    return 1 if version >= 2 else 0
 
 
 def observation_size(body_count: int) -> int:
@@ -108,6 +118,7 @@ def imitation_observation_kernel(
     frame: wp.array[wp.int32],
     clip_last: wp.array[wp.int32],
     body_count: int,
+    angvel_ahead: int,
     # outputs
     obs: wp.array2d[float],
 ):
@@ -124,7 +135,7 @@ def imitation_observation_kernel(
         rp = ref_pos[f_next * B + b]
         rq = ref_rot[f_next * B + b]
         rv = ref_vel[f_next * B + b]
-        rw = ref_angvel[f_next * B + b]
+        rw = ref_angvel[wp.min(f + angvel_ahead, clip_last[w]) * B + b]
         writerot6_numpy(obs, w, 1 + b * 6, hinv * rq)
         write_vec3(obs, w, 1 + B * 6 + b * 3, wp.quat_rotate(hinv, rp - root_p))
         writerot6_numpy(obs, w, 1 + B * 9 + b * 6, hinv * (rq * wp.quat_inverse(q)) * wp.quat_inverse(hinv))
@@ -236,15 +247,16 @@ def _check(name, arr, shape, dtype):
         raise ValueError(f"{name}: expected dtype {dtype}, got {arr.dtype}")
 
 
-def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_count, obs, device=None):
-    """Write observations (N, observation_size(B)) for all worlds. ``ref`` = (pos, rot, vel, angvel) arrays."""
+def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_count, obs, device=None, version=OBSERVATION_VERSION):
+    """Write observations (N, observation_size(B)) for all worlds. ``ref`` = (pos, rot, vel, angvel) arrays;
+    ``version`` one of :data:`OBSERVATION_VERSIONS`."""
     n = frame.shape[0]
     _check("body_q", body_q, (n * body_count,), wp.transform)
     _check("obs", obs, (n, observation_size(body_count)), wp.float32)
     wp.launch(
         imitation_observation_kernel,
         dim=n,
-        inputs=[body_q, body_qd, body_com, *ref, frame, clip_last, body_count],
+        inputs=[body_q, body_qd, body_com, *ref, frame, clip_last, body_count, _angvel_ahead(version)],
         outputs=[obs],
         device=device,
     )
@@ -309,7 +321,7 @@ def _sim_state(body_q, body_qd, body_com, n, B):
     return p, q, v, om
 
 
-def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
+def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B, version=OBSERVATION_VERSION):
     """numpy twin of ``imitation_observation_kernel``; arrays as flat float numpy (transforms (N*B, 7))."""
     n = frame.shape[0]
     p, q, v, om = _sim_state(body_q, body_qd, body_com, n, B)
@@ -321,7 +333,7 @@ def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B):
     blocks = [
         rot6_numpy(_qmul(hinv, rq)), _qrot(hinv, rpos[fn] - root_p),
         rot6_numpy(_qmul(_qmul(hinv, _qmul(rq, _qinv(q))), _qinv(hinv))), _qrot(hinv, rpos[fn] - p),
-        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[fn] - om),
+        _qrot(hinv, rvel[fn] - v), _qrot(hinv, rang[np.minimum(frame + _angvel_ahead(version), clip_last)] - om),
         rot6_numpy(_qmul(hinv, q)), _qrot(hinv, p - root_p), _qrot(hinv, v), _qrot(hinv, om),
     ]
     return np.concatenate([p[:, 0, 2:3]] + [b.reshape(n, -1) for b in blocks], -1)

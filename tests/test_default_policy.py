@@ -25,6 +25,18 @@ def test_bundled_policy_loads_and_its_card_matches_it():
     assert not re.search(rb"/(work|root|home|tmp)/|\.dev/", path.read_bytes())
 
 
+def test_a_saved_config_keeps_the_env_it_was_trained_in():
+    """Fields added after a checkpoint was written take the values of the env it trained in, not today's defaults:
+    the bundled policy (saved before them) sees observation version 1 and an ungrounded reference."""
+    from morph_warp.sim.env import EnvConfig
+
+    policy = load_policy(bundled_checkpoint())
+    saved = policy.config["env"]
+    assert "observation_version" not in saved and "ground_reference" not in saved
+    assert policy.env_config.observation_version == 1 and policy.env_config.ground_reference is False
+    assert EnvConfig().observation_version == 2 and EnvConfig().ground_reference is True
+
+
 def test_refine_without_checkpoint_uses_the_bundled_policy(tmp_path):
     out, report = tmp_path / "refined.npz", tmp_path / "report.json"
     code, stdout, stderr = run_cli("refine", SAMPLE, str(out), "--json", str(report))

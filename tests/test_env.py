@@ -138,7 +138,7 @@ def test_reset_of_a_sunken_reference_puts_the_body_on_the_floor(ground):
     sunk = Motion(joints=clip.joints - [0.0, 0.0, 0.1], fps=clip.fps, rotations=clip.rotations,
                   root_translation=clip.root_translation - [0.0, 0.0, 0.1], name="sunk")
     ref = build_reference([sunk], 30.0)
-    e = ImitationEnv(ref, EnvConfig(world_count=2, ground_resets=ground, auto_reset=False), device="cpu")
+    e = ImitationEnv(ref, EnvConfig(world_count=2, ground_resets=ground, ground_reference=False, auto_reset=False), device="cpu")
     e.start_clips(np.zeros(2, np.int32))
     body_q = e.state.body_q.numpy().reshape(2, -1, 7)
     h_ref = lowest_height(smpl_body_shapes(), np.concatenate([ref.body_pos[:1], ref.body_rot[:1]], -1))[0]
@@ -154,9 +154,43 @@ def test_reset_of_a_floating_reference_is_not_lowered():
     clip = standing_clip(frames=10)
     up = Motion(joints=clip.joints + [0.0, 0.0, 0.2], fps=clip.fps, rotations=clip.rotations,
                 root_translation=clip.root_translation + [0.0, 0.0, 0.2], name="floating")
-    e = ImitationEnv(build_reference([up], 30.0), EnvConfig(world_count=2, auto_reset=False), device="cpu")
+    e = ImitationEnv(build_reference([up], 30.0), EnvConfig(world_count=2, auto_reset=False, ground_reference=False), device="cpu")
     e.start_clips(np.zeros(2, np.int32))
     np.testing.assert_allclose(lowest_height(smpl_body_shapes(), e.state.body_q.numpy().reshape(2, -1, 7)), 0.2, atol=2e-3)
+
+
+def _shifted_clip(clip, dz, name):
+    dz = np.asarray(dz, np.float64).reshape(-1, 1)
+    return Motion(joints=clip.joints + np.concatenate([np.zeros((len(dz), 2)), dz], 1)[:, None], fps=clip.fps,
+                  rotations=clip.rotations, root_translation=clip.root_translation + np.concatenate([np.zeros((len(dz), 2)), dz], 1),
+                  name=name)
+
+
+def test_grounded_reference_neither_sinks_nor_hovers_but_keeps_a_jump():
+    """ground_reference: frames under the floor are raised onto it, a clip that hovers for longer than the window is
+    lowered onto it, a short flight (a jump) keeps its height; vertical velocities follow the shifted heights."""
+    from morph_warp.sim.env import lowest_heights
+
+    clip = standing_clip(frames=60)  # 2 s
+    jump = np.zeros(60)
+    jump[20:32] = 0.15 * np.sin(np.linspace(0.0, np.pi, 12))  # 0.4 s in the air
+    clips = [_shifted_clip(clip, np.full(60, -0.1), "sunk"), _shifted_clip(clip, np.full(60, 0.2), "hover"),
+             _shifted_clip(clip, jump, "jump")]
+    ref = build_reference(clips, 30.0)
+    raw = lowest_heights(ref)
+    e = ImitationEnv(ref, EnvConfig(world_count=3, auto_reset=False, hard_negative=False), device="cpu")
+    h = lowest_heights(e.reference)
+    s = ref.clip_start
+    np.testing.assert_allclose(raw[s[0]:s[0] + 60], -0.1 + raw[s[2]], atol=2e-3)  # the inputs as built
+    np.testing.assert_allclose(h[s[0]:s[0] + 60], 0.0, atol=1e-4)
+    np.testing.assert_allclose(h[s[1]:s[1] + 60], 0.0, atol=1e-4)
+    np.testing.assert_allclose(h[s[2]:s[2] + 60], raw[s[2]:s[2] + 60], atol=1e-6)  # the jump is left alone
+    assert h[s[2] + 26] > 0.1
+    vz = np.gradient(e.reference.body_pos[s[1]:s[1] + 60, :, 2], axis=0) * 30.0
+    np.testing.assert_allclose(e.reference.body_vel[s[1]:s[1] + 60, :, 2], vz, atol=1e-4)
+    np.testing.assert_allclose(e.reference.joint_q[s[0]:s[0] + 60, 2] - ref.joint_q[s[0]:s[0] + 60, 2], 0.1, atol=2e-3)
+    e.start_clips(np.arange(3, dtype=np.int32))  # the starts stand on the floor without a lift
+    assert np.abs(e.ref_lift.numpy()).max() < 1e-4
 
 
 def test_reset_states_and_targets_respect_the_joint_limits(env):

@@ -50,12 +50,28 @@ def _wp(d):
     )
 
 
-def test_observation_matches_numpy(data):
+@pytest.mark.parametrize("version", K.OBSERVATION_VERSIONS)
+def test_observation_matches_numpy(data, version):
     a = _wp(data)
     obs = wp.zeros((N, K.observation_size(B)), dtype=wp.float32)
-    K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, obs)
-    expect = K.observation_numpy(data["body_q"], data["body_qd"], data["body_com"], data["ref"], data["frame"], data["clip_last"], B)
+    K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, obs, version=version)
+    expect = K.observation_numpy(data["body_q"], data["body_qd"], data["body_com"], data["ref"], data["frame"], data["clip_last"], B,
+                                 version=version)
     np.testing.assert_allclose(obs.numpy(), expect, rtol=1e-4, atol=1e-4)
+
+
+def test_observation_version_1_reads_the_angular_velocity_one_frame_early(data):
+    """Version 1 (policies trained before the fix) differs from version 2 in the d_angvel block alone."""
+    a = _wp(data)
+    obs = {v: wp.zeros((N, K.observation_size(B)), dtype=wp.float32) for v in (1, 2)}
+    for v, out in obs.items():
+        K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, out, version=v)
+    diff = np.abs(obs[1].numpy() - obs[2].numpy()).max(axis=0) > 1e-6
+    block = np.zeros_like(diff)
+    block[1 + B * 21:1 + B * 24] = True
+    assert diff[block].any() and not diff[~block].any()
+    with pytest.raises(ValueError, match="observation version"):
+        K.launch_observation(a["body_q"], a["body_qd"], a["body_com"], a["ref"], a["frame"], a["clip_last"], B, obs[1], version=3)
 
 
 

@@ -71,3 +71,31 @@ def test_real_clip_preprocess_puts_frame0_on_floor_and_keeps_shape():
     d_out = np.linalg.norm(out.joints[:, :, None] - out.joints[:, None], axis=-1)
     np.testing.assert_allclose(d_in, d_out, atol=1e-4)
     assert out.source["preprocess"]["tilt_corrected"] == report.tilt_corrected
+
+
+def test_a_leaning_run_stays_on_a_level_floor():
+    """The tilt correction turns each frame about its own feet and with the facing: a run that leans 17 degrees
+    (the ``lean`` artifact, relative to the body) keeps its feet on a level floor and comes out upright in its last frame
+    too. A rigid turn of the whole sequence about frame 0's feet (the paper's) lifted it by 2.5 m."""
+    from morph_warp.motion.artifacts import lean
+    from morph_warp.motion.procedural import build_clip, clip_rng, sample_spec
+
+    run = None
+    for i in range(40):  # the first run of this seed that travels at least 8 m and turns at least 60 degrees
+        clip = build_clip(sample_spec(clip_rng(5, i), "run", 6.0, 30.0), name="run")
+        travel = np.linalg.norm(clip.joints[-1, 0, :2] - clip.joints[0, 0, :2])
+        f = clip.joints[:, 1] - clip.joints[:, 2]
+        turn = abs(np.degrees(np.arctan2(np.cross(f[0, :2], f[-1, :2]), np.dot(f[0, :2], f[-1, :2]))))
+        if travel > 8.0 and turn > 60.0:
+            run = clip
+            break
+    assert run is not None
+    leaning = lean(run, 17.0)
+    out, report = preprocess(leaning)
+    assert report.tilt_corrected
+    feet = out.joints[:, [7, 8, 10, 11], 2].min(axis=1)  # lowest ankle or toe joint: the run stays on a level floor
+    lows = [feet[i:i + 30].min() for i in range(0, out.frame_count - 29, 30)]
+    assert np.ptp(lows) < 0.1  # 7 cm; 2.5 m with the rigid turn
+    clean_tilt = first_frame_tilt(run.joints)[0]
+    assert first_frame_tilt(leaning.joints)[0] > clean_tilt + 10.0
+    assert abs(first_frame_tilt(out.joints)[0] - clean_tilt) < 4.0

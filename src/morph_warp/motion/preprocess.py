@@ -2,9 +2,13 @@
 
 1. Tilt: in the first frame, the body's tilt is the angle between the vertical and the line from
    the feet (midpoint of the two ankle-foot centres) to the centre of mass (segment-mass weighted
-   joint positions). When it exceeds ``max_tilt_deg`` (paper: 10 degrees) the whole sequence is
-   rotated about that foot point by the rotation that makes the line vertical (the root rotation,
-   so every frame's pose turns with it).
+   joint positions). When it exceeds ``max_tilt_deg`` (paper: 10 degrees) the pelvis of every frame
+   is rotated by the rotation that makes that line vertical: each pose turns about its own pelvis,
+   and the pelvis path stays where it is. (Until 2026-12-17 the whole sequence was turned rigidly
+   about the first frame's feet, path included: a clip that leans while it runs 23 m then climbed
+   3.7 m, and on 5 travelling procedural clips the feet's lowest height per second spread over
+   59-366 cm, 0-21 cm now; on the 4 shared MDM clips corrected, 9-57 cm, 3-19 cm now, 1.5-12 cm
+   uncorrected.)
 2. Floor: the whole sequence is shifted vertically so that the lowest point of the humanoid's body
    surface (its collision shapes, posed by frame 0) lies on the floor z = 0.
 """
@@ -78,8 +82,11 @@ def first_frame_tilt(joints: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]
 
 
 def rotate_about(motion: Motion, rotation: np.ndarray, pivot: np.ndarray) -> Motion:
-    """The motion turned rigidly by a quaternion (4,) about a world point (3,)."""
-    joints = quat.rotate(rotation, motion.joints - pivot) + pivot
+    """The motion turned by quaternions (4,) or (T, 4) about world points (3,) or (T, 3), frame by frame
+    (a point (3,): a rigid turn of the whole sequence; the pelvis of every frame: each pose turned in place)."""
+    rotation = np.broadcast_to(np.asarray(rotation, np.float64), (motion.frame_count, 4))
+    pivot = np.broadcast_to(np.asarray(pivot, np.float64), (motion.frame_count, 3))
+    joints = quat.rotate(rotation[:, None], motion.joints - pivot[:, None]) + pivot[:, None]
     out = motion.copy(joints=joints)
     if motion.rotations is not None:
         rots = motion.rotations.copy()
@@ -89,7 +96,7 @@ def rotate_about(motion: Motion, rotation: np.ndarray, pivot: np.ndarray) -> Mot
 
 
 def preprocess(motion: Motion, max_tilt_deg: float = 10.0, shapes=None) -> tuple[Motion, PreprocessReport]:
-    """Algorithm 1 of the paper: tilt correction of the whole sequence, then frame 0 onto the floor.
+    """Algorithm 1 of the paper: tilt correction of every frame's pose, then frame 0 onto the floor.
 
     Args:
         motion: the input clip (not modified).
@@ -100,11 +107,11 @@ def preprocess(motion: Motion, max_tilt_deg: float = 10.0, shapes=None) -> tuple
         (the preprocessed copy, a PreprocessReport).
     """
     shapes = shapes or smpl_body_shapes()
-    tilt, feet, line = first_frame_tilt(motion.joints)
+    tilt, _, line = first_frame_tilt(motion.joints)
     corrected = tilt > max_tilt_deg
     out = motion
     if corrected:
-        out = rotate_about(motion, quat.between(line, np.array([0.0, 0.0, 1.0])), feet)
+        out = rotate_about(motion, quat.between(line, np.array([0.0, 0.0, 1.0])), motion.joints[:, 0])
     h0 = float(lowest_height(shapes, pose_bodies(out.frames(0, 1)))[0])
     out = out.translated([0.0, 0.0, -h0])
     out.source = dict(out.source, preprocess={"tilt_deg": tilt, "tilt_corrected": corrected, "height_shift_m": -h0})

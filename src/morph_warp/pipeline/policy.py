@@ -108,7 +108,7 @@ def load_policy(path, device="cpu") -> Policy:
     from morph_warp.rl.config import PPOConfig
     from morph_warp.rl.models import ActorCritic
     from morph_warp.rl.normalizer import RunningNormalizer
-    from morph_warp.sim.env import EnvConfig
+    from morph_warp.sim.env import EnvConfig, saved_env_values
 
     path = Path(path)
     if not path.is_file():
@@ -124,7 +124,7 @@ def load_policy(path, device="cpu") -> Policy:
         config = dict(data["config"])
         ppo_state = data["runner"]["ppo"]
         ppo_cfg = config_from_dict(PPOConfig, config.get("ppo"))
-        env_cfg = config_from_dict(EnvConfig, config.get("env"))
+        env_cfg = config_from_dict(EnvConfig, saved_env_values(config.get("env")))
         obs_dim, act_dim = _layer_sizes(ppo_state["actor_critic"])
         model = ActorCritic(obs_dim, act_dim, ppo_cfg)
         # an exported policy file (scripts/export_policy.py) carries no critic: refinement never uses it

@@ -39,7 +39,7 @@ from pathlib import Path
 from morph_warp.errors import InputError
 from morph_warp.prior.train import VAEConfig
 from morph_warp.rl.config import PPOConfig
-from morph_warp.sim.env import EnvConfig
+from morph_warp.sim.env import EnvConfig, saved_env_values
 
 # TrainConfig fields that describe this invocation, never taken from a resumed checkpoint
 RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "init", "rerun", "format", "fps")
@@ -119,6 +119,7 @@ def resolve_config(overrides: dict) -> TrainConfig:
             raise InputError("--init", _INIT_AND_RESUME)
         checkpoint, _ = _resume_checkpoint(Path(overrides["out"]))
         base = {k: v for k, v in checkpoint["config"].items() if k not in RUN_FIELDS}
+        base["env"] = saved_env_values(base.get("env"))  # a run resumes in the env it trained in
     elif overrides.get("init"):
         from morph_warp.pipeline.policy import load_policy
 

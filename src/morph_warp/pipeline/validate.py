@@ -92,6 +92,7 @@ class _Checker:
 
 def validate_env_config(cfg, prefix: str = "env.") -> None:
     """Check an ``EnvConfig`` (fields as the ``--env.*`` flags). Raises InputError naming the field."""
+    from morph_warp.kernels.imitation import OBSERVATION_VERSIONS
     from morph_warp.sim.pd_gains import PD_GAIN_TABLES
 
     c = _Checker(cfg, prefix)
@@ -116,8 +117,11 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.number("energy_clip_w", 0, low_open=True)
     c.integer("energy_grace_steps", 0)
     c.number("floor_height_m", -0.05, 0.05)
+    c.number("float_window_s", 0)
+    if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
+        c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")
     c.choice("gains", tuple(sorted(PD_GAIN_TABLES)))
-    for name in ("hard_negative", "ground_resets", "random_start", "auto_reset"):
+    for name in ("hard_negative", "ground_resets", "ground_reference", "random_start", "auto_reset"):
         c.boolean(name)
     c.integer("seed", 0)
     options = c.value("solver_options")

@@ -20,7 +20,7 @@ import warp as wp
 import newton
 from morph_warp.kernels import env_ops, imitation, sampling
 from morph_warp.sim.humanoid import build_humanoid_worlds
-from morph_warp.sim.reference import ReferenceClips
+from morph_warp.sim.reference import ReferenceClips, ground_offsets, shifted_vertically
 
 
 @dataclass
@@ -90,6 +90,20 @@ class EnvConfig:
     """reference hinge rates are clipped to +-this (rad/s) in reset states: Euler-angle rates spike where a pose passes
     near a singularity or between angle branches (10% of the shared clips' frames have a hinge above 20 rad/s, up to
     88 rad/s, while their bodies turn at most 47 rad/s); fast human joints reach 20-30 rad/s"""
+    observation_version: int = imitation.OBSERVATION_VERSION
+    """observation layout (``kernels/imitation.py``, ``OBSERVATION_VERSIONS``): 2, or 1 for policies trained before
+    2026-12-17 (their d_angvel block read the reference one frame early)"""
+    ground_reference: bool = True
+    """put the reference on the floor frame by frame before imitating it (``sim.reference.ground_offsets``): frames
+    below the floor are raised by their depth, and frames in the air for a whole ``float_window_s`` are lowered. Only
+    the targets move; refine still compares its output with the input as given. Generated clips sink and float: of
+    the shared clips' frames 36% are more than 1 cm under the floor (down to 47 cm) and 30% float more than 5 cm
+    (up to 62 cm), targets no physical humanoid can follow (a start from a sunk frame lasted 14.7 steps with zero
+    actions against 21 from the others, CPU). False imitates the reference as it is (policies trained before
+    2026-12-17 were)"""
+    float_window_s: float = 1.0
+    """seconds a frame's whole neighbourhood must be off the floor before ``ground_reference`` lowers it (a jump's
+    flight is shorter); 0 never lowers"""
     random_start: bool = True
     """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
     auto_reset: bool = True
@@ -119,6 +133,16 @@ class EnvConfig:
         return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy], np.float32)
 
 
+SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False}
+"""values for the ``EnvConfig`` fields a saved config (a checkpoint's) lacks because it was written before they
+existed: what the env of the run that saved it did. Fresh configs take the field defaults."""
+
+
+def saved_env_values(values: dict | None) -> dict:
+    """A checkpoint's saved env config ``values`` completed with :data:`SAVED_CONFIG_DEFAULTS`."""
+    return {**SAVED_CONFIG_DEFAULTS, **dict(values or {})}
+
+
 def clamped_joint_q(joint_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """(F, 76) float32 reference joint coordinates with the hinge angles clipped into their limits (radians).
 
@@ -131,23 +155,33 @@ def clamped_joint_q(joint_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
     return q
 
 
-def start_lifts(reference: ReferenceClips, every_frame: bool = True, block: int = 4096) -> np.ndarray:
+def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: int = 65536) -> np.ndarray:
+    """(len(frames),) float32 height (m; negative: below the floor z = 0) of the lowest point of the humanoid's
+    collision shapes posed at each of ``frames`` (default: every frame) of ``reference``; Warp kernel on
+    ``device`` (``kernels/shape_height.py``), in blocks of ``block`` frames."""
+    from morph_warp.kernels.shape_height import shape_height
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+
+    shapes = smpl_body_shapes()
+    frames = np.arange(reference.frame_count) if frames is None else np.asarray(frames)
+    out = np.empty(len(frames), np.float32)
+    for i in range(0, len(frames), block):
+        f = frames[i:i + block]
+        poses = np.concatenate([reference.body_pos[f], reference.body_rot[f]], -1)
+        out[i:i + block] = shape_height(shapes, poses, device=device)[0]
+    return out
+
+
+def start_lifts(reference: ReferenceClips, every_frame: bool = True, device=None, block: int = 65536) -> np.ndarray:
     """(F,) float32 metres (>= 0) to raise the root of a reference state start at each frame so that the lowest
     point of the humanoid's collision shapes is not below the floor.
 
     Only the frames an episode can start at are computed: every frame, or (``every_frame`` False) the
-    first frame of each clip; the others are 0. Frames are posed in blocks of ``block`` to bound memory.
+    first frame of each clip; the others are 0. Warp kernel on ``device``, in blocks of ``block`` frames.
     """
-    from morph_warp.motion.body_shapes import smpl_body_shapes
-    from morph_warp.motion.surface import lowest_height
-
-    shapes = smpl_body_shapes()
     frames = np.arange(reference.frame_count) if every_frame else np.asarray(reference.clip_start)
     lift = np.zeros(reference.frame_count, np.float32)
-    for i in range(0, len(frames), block):
-        f = frames[i:i + block]
-        poses = np.concatenate([reference.body_pos[f], reference.body_rot[f]], -1)
-        lift[f] = np.maximum(0.0, -lowest_height(shapes, poses))
+    lift[frames] = np.maximum(0.0, -lowest_heights(reference, frames, device, block))
     return lift
 
 
@@ -171,6 +205,9 @@ class ImitationEnv:
         if abs(reference.fps - cfg.control_hz) > 1e-6:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
         self.device = wp.get_device(device)
+        if cfg.ground_reference:
+            heights = lowest_heights(reference, device=self.device)
+            reference = shifted_vertically(reference, ground_offsets(reference, heights, cfg.float_window_s))
         self.reference = reference
         self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
                                             floor_height_m=cfg.floor_height_m)
@@ -199,7 +236,7 @@ class ImitationEnv:
         ref_qd = np.array(reference.joint_qd, dtype=np.float32, copy=True)
         ref_qd[:, lay.hinge_dof_start:] = np.clip(ref_qd[:, lay.hinge_dof_start:], -cfg.reset_max_hinge_rate, cfg.reset_max_hinge_rate)
         self.ref_qd = arr(ref_qd.reshape(-1), wp.float32)
-        self.ref_lift = arr(start_lifts(reference, cfg.random_start) if cfg.ground_resets
+        self.ref_lift = arr(start_lifts(reference, cfg.random_start, d) if cfg.ground_resets
                             else np.zeros(reference.frame_count, np.float32), wp.float32)
         self.clip_start = arr(reference.clip_start, wp.int32)
         self.clip_length = arr(reference.clip_length, wp.int32)
@@ -294,7 +331,8 @@ class ImitationEnv:
     def _observe(self):
         s = self.worlds.state_0
         imitation.launch_observation(s.body_q, s.body_qd, self.worlds.model.body_com, self.ref, self._frame,
-                                     self._clip_last, self.body_count, self._obs, device=self.device)
+                                     self._clip_last, self.body_count, self._obs, device=self.device,
+                                     version=self.config.observation_version)
 
     def _physics(self):
         w = self.worlds

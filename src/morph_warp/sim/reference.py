@@ -5,6 +5,7 @@ numpy only; ``sim.motion_library`` uploads the result to a Warp device.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,6 +100,47 @@ def prepare_clip(motion: Motion, fps: float) -> dict:
 
 FRAME_ARRAYS = ("body_pos", "body_rot", "body_vel", "body_angvel", "joint_q", "joint_qd")
 """the per-frame arrays of ``ReferenceClips``"""
+
+
+def ground_offsets(reference: ReferenceClips, heights: np.ndarray, float_window_s: float = 1.0) -> np.ndarray:
+    """(F,) float32 vertical offsets (m) that put every frame of ``reference`` on the floor where it cannot be.
+
+    ``heights`` (F,) is the height (m; negative: below the floor z = 0) of the lowest point of the humanoid's
+    collision shapes in each frame (``sim.env.lowest_heights``).
+
+    A frame whose lowest collision point is below the floor is raised by its depth: no motion sinks. A frame is
+    lowered only when the humanoid stays in the air for the whole window of ``float_window_s`` centred on it
+    (clipped to its clip): by the least height in that window, so that the window's lowest frame touches the
+    floor. A jump's flight is shorter than such a window and keeps its height; generated clips that float for
+    seconds do not. ``float_window_s`` 0 lowers nothing.
+    """
+    h = np.asarray(heights, np.float64)
+    half = int(round(0.5 * float_window_s * reference.fps))
+    out = np.zeros(reference.frame_count, np.float32)
+    for s, n in zip(reference.clip_start, reference.clip_length):
+        hc = h[s:s + n]
+        lowest_near = hc.copy()
+        if half > 0:
+            padded = np.pad(hc, half, mode="edge")
+            lowest_near = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).min(axis=-1)
+        out[s:s + n] = np.where(hc < 0.0, -hc, -np.maximum(lowest_near, 0.0))
+    return out
+
+
+def shifted_vertically(reference: ReferenceClips, offsets: np.ndarray) -> ReferenceClips:
+    """``reference`` with frame f raised by ``offsets[f]`` metres (F,): body and root heights, and the vertical
+    velocities by the offsets' rate (central differences within each clip, as every velocity here)."""
+    offsets = np.asarray(offsets, np.float64)
+    rate = np.zeros_like(offsets)
+    for s, n in zip(reference.clip_start, reference.clip_length):
+        rate[s:s + n] = _derivative(offsets[s:s + n], reference.fps)
+    pos, vel = reference.body_pos.copy(), reference.body_vel.copy()
+    q, qd = reference.joint_q.copy(), reference.joint_qd.copy()
+    pos[..., 2] += offsets[:, None].astype(pos.dtype)
+    vel[..., 2] += rate[:, None].astype(vel.dtype)
+    q[:, 2] += offsets.astype(q.dtype)
+    qd[:, 2] += rate.astype(qd.dtype)
+    return dataclasses.replace(reference, body_pos=pos, body_vel=vel, joint_q=q, joint_qd=qd)
 
 
 def slice_clips(reference: ReferenceClips, spans, names) -> ReferenceClips:
