@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -52,6 +53,8 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=150, help="policy steps per controller and set (default 150: 5 s)")
     ap.add_argument("--seed", type=int, default=5, help="env seed (clip and start-frame draws; default 5)")
     ap.add_argument("--name", default="survival", help="results file benchmarks/results/NAME.json")
+    ap.add_argument("--env", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a field of the policy's env config (JSON value, e.g. ground_reference=true); repeatable")
     args = ap.parse_args()
 
     import torch
@@ -65,8 +68,9 @@ def main() -> int:
 
     wp.config.log_level = wp.LOG_WARNING
     policy = load_policy(args.checkpoint, device=args.device)
+    overrides = {k: json.loads(v) for k, _, v in (item.partition("=") for item in args.env)}
     cfg = dataclasses.replace(policy.env_config, world_count=args.worlds, hard_negative=False, random_start=True,
-                              auto_reset=True, seed=args.seed)
+                              auto_reset=True, seed=args.seed, **overrides)
     rows, records = [], []
     for item in args.set:
         name, _, paths = item.partition("=")
@@ -90,7 +94,7 @@ def main() -> int:
                          "policy: falls"], rows)
     payload = {"benchmark": "survival", **_report.environment(args.device),
                "settings": {"checkpoint": Path(args.checkpoint).name, "worlds": args.worlds, "steps": args.steps,
-                            "seed": args.seed, "floor_height_m": cfg.floor_height_m},
+                            "seed": args.seed, "floor_height_m": cfg.floor_height_m, "env_overrides": overrides},
                "sets": records}
     print(f"wrote {_report.write_result(args.name, payload)}")
     return 0
