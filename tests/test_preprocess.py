@@ -85,7 +85,8 @@ def test_a_leaning_run_stays_on_a_level_floor():
         clip = build_clip(sample_spec(clip_rng(5, i), "run", 6.0, 30.0), name="run")
         travel = np.linalg.norm(clip.joints[-1, 0, :2] - clip.joints[0, 0, :2])
         f = clip.joints[:, 1] - clip.joints[:, 2]
-        turn = abs(np.degrees(np.arctan2(np.cross(f[0, :2], f[-1, :2]), np.dot(f[0, :2], f[-1, :2]))))
+        a, b = f[0, :2], f[-1, :2]
+        turn = abs(np.degrees(np.arctan2(a[0] * b[1] - a[1] * b[0], a @ b)))
         if travel > 8.0 and turn > 60.0:
             run = clip
             break
