@@ -98,9 +98,10 @@ class EnvConfig:
     below the floor are raised by their depth, and frames in the air for a whole ``float_window_s`` are lowered. Only
     the targets move; refine still compares its output with the input as given. Generated clips sink and float: of
     the shared clips' frames 36% are more than 1 cm under the floor (down to 47 cm) and 30% float more than 5 cm
-    (up to 62 cm), targets no physical humanoid can follow (a start from a sunk frame lasted 14.7 steps with zero
-    actions against 21 from the others, CPU). False imitates the reference as it is (policies trained before
-    2026-12-17 were)"""
+    (up to 62 cm), targets no physical humanoid can follow. Raising them did not change random-start survival, with
+    zero actions or with the bundled policy (CPU, benchmarks/RESULTS.md); a perfect imitation now scores a perfect
+    reward. Not yet tried in a training run. False imitates the reference as it is (policies trained before
+    2026-12-17 did)"""
     float_window_s: float = 1.0
     """seconds a frame's whole neighbourhood must be off the floor before ``ground_reference`` lowers it (a jump's
     flight is shorter); 0 never lowers"""
