@@ -173,16 +173,19 @@ def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: i
     return out
 
 
-def start_lifts(reference: ReferenceClips, every_frame: bool = True, device=None, block: int = 65536) -> np.ndarray:
+def start_lifts(reference: ReferenceClips, every_frame: bool = True, device=None, block: int = 65536,
+                heights: np.ndarray | None = None) -> np.ndarray:
     """(F,) float32 metres (>= 0) to raise the root of a reference state start at each frame so that the lowest
     point of the humanoid's collision shapes is not below the floor.
 
     Only the frames an episode can start at are computed: every frame, or (``every_frame`` False) the
-    first frame of each clip; the others are 0. Warp kernel on ``device``, in blocks of ``block`` frames.
+    first frame of each clip; the others are 0. Warp kernel on ``device``, in blocks of ``block`` frames, unless
+    ``heights`` (F,) already holds :func:`lowest_heights` of every frame.
     """
     frames = np.arange(reference.frame_count) if every_frame else np.asarray(reference.clip_start)
     lift = np.zeros(reference.frame_count, np.float32)
-    lift[frames] = np.maximum(0.0, -lowest_heights(reference, frames, device, block))
+    h = heights[frames] if heights is not None else lowest_heights(reference, frames, device, block)
+    lift[frames] = np.maximum(0.0, -h)
     return lift
 
 
@@ -206,9 +209,12 @@ class ImitationEnv:
         if abs(reference.fps - cfg.control_hz) > 1e-6:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
         self.device = wp.get_device(device)
+        heights = None
         if cfg.ground_reference:
             heights = lowest_heights(reference, device=self.device)
-            reference = shifted_vertically(reference, ground_offsets(reference, heights, cfg.float_window_s))
+            offsets = ground_offsets(reference, heights, cfg.float_window_s)
+            reference = shifted_vertically(reference, offsets)
+            heights = heights + offsets  # a vertical shift moves the lowest point by as much: no second pass
         self.reference = reference
         self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
                                             floor_height_m=cfg.floor_height_m)
@@ -237,7 +243,7 @@ class ImitationEnv:
         ref_qd = np.array(reference.joint_qd, dtype=np.float32, copy=True)
         ref_qd[:, lay.hinge_dof_start:] = np.clip(ref_qd[:, lay.hinge_dof_start:], -cfg.reset_max_hinge_rate, cfg.reset_max_hinge_rate)
         self.ref_qd = arr(ref_qd.reshape(-1), wp.float32)
-        self.ref_lift = arr(start_lifts(reference, cfg.random_start, d) if cfg.ground_resets
+        self.ref_lift = arr(start_lifts(reference, cfg.random_start, d, heights=heights) if cfg.ground_resets
                             else np.zeros(reference.frame_count, np.float32), wp.float32)
         self.clip_start = arr(reference.clip_start, wp.int32)
         self.clip_length = arr(reference.clip_length, wp.int32)
