@@ -13,8 +13,9 @@ process compiles the kernels into the shared cache. Runs are compared at the las
 run reached (``common_iteration``) and at their own end, over the mean of the 10 iterations up to
 it: success rate (episodes reaching the clip end), episode length, MPJPE, reward, and the last
 evaluation (every clip from frame 0 with the mean action; ``eval_every``) at or before it. The best
-config is the one with the most clips completed in its last evaluation up to ``common_iteration``,
-then the lowest evaluation MPJPE (without evaluations: highest success rate, then episode length;
+config is the one with the most clips completed in its last evaluation up to ``common_iteration``
+(``--compare end``: up to its own end, i.e. after the same minutes, for runs whose iterations differ in
+size), then the lowest evaluation MPJPE (without evaluations: highest success rate, then episode length;
 the training statistics depend on the action noise, the evaluation does not). It is printed and
 written to ``RUNS/best.txt``; the table goes to ``benchmarks/results/<--name>.json``, with each run's
 per-clip result of its last evaluation (which clips were imitated to the end).
@@ -74,11 +75,12 @@ def last_eval_per_clip(path: Path) -> dict | None:
     return last.get("eval/per_clip")
 
 
-def pick_best(summary: dict) -> str:
-    """Name of the config with the most clips completed in its last evaluation up to the common iteration, then
-    the lowest evaluation MPJPE; then (equal or no evaluations) the highest success rate and episode length."""
+def pick_best(summary: dict, at: str = "common") -> str:
+    """Name of the config with the most clips completed in its last evaluation up to the common iteration (``at``
+    "common") or up to its own end (``at`` "end": the same minutes), then the lowest evaluation MPJPE; then (equal
+    or no evaluations) the highest success rate and episode length."""
     def score(name):
-        m = summary[name]["at_common"]
+        m = summary[name]["at_common" if at == "common" else "at_end"]
         mpjpe = m["eval/mpjpe_mm"]
         return (m["eval/completed"] or 0.0, -mpjpe if mpjpe is not None else float("-inf"),
                 m["success_rate"] or 0.0, m["episode_length"] or 0.0)
@@ -96,6 +98,10 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cuda", help="device of every run (default cuda)")
     ap.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
     ap.add_argument("--name", default="train_sweep", help="results file benchmarks/results/NAME.json")
+    ap.add_argument("--compare", choices=("common", "end"), default="common",
+                    help="pick the best at the last iteration every run reached (common; equal samples when the runs "
+                         "collect the same steps per iteration) or at each run's end (end: equal minutes, for runs "
+                         "whose iterations differ in size, e.g. --ppo.steps-per-env); default common")
     ap.add_argument("--resume", action="store_true",
                     help="continue every run that has OUT/NAME/checkpoint.pt (its log is appended to) for --minutes more")
     args = ap.parse_args(argv)
@@ -140,7 +146,7 @@ def main(argv=None) -> int:
                          "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
                          "at_common": window_means(rows, common), "at_end": window_means(rows, last),
                          "last_eval_per_clip": last_eval_per_clip(args.out / name / "metrics.json")}
-    best = pick_best(summary) if common else None
+    best = pick_best(summary, args.compare) if common else None
     if best:
         (args.out / "best.txt").write_text(best + "\n")
 
@@ -157,8 +163,9 @@ def main(argv=None) -> int:
     widths = [max(len(r[i]) for r in [head, *table]) for i in range(len(head))]
     for r in [head, *table]:
         print("  ".join(v.rjust(w) for v, w in zip(r, widths)))
-    print(f"common iteration {common}; best: {best}")
-    _report.write_result(args.name, {**_report.environment(args.device), "common_iteration": common, "best": best, "worlds": args.worlds,
+    print(f"common iteration {common}; best ({args.compare}): {best}")
+    _report.write_result(args.name, {**_report.environment(args.device), "common_iteration": common, "best": best, "compared_at": args.compare,
+                                     "worlds": args.worlds,
                                      "minutes": args.minutes, "motions": args.motions, "runs": summary})
     return 0 if all(c == 0 for c in codes.values()) else 1
 
