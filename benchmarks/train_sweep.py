@@ -65,6 +65,19 @@ def window_means(rows: list[dict], upto: int, n: int = 10) -> dict:
     return out
 
 
+def with_final_eval(window: dict, metrics_path: Path) -> dict:
+    """``window`` (of a run's end) with its evaluation keys taken from the run's final evaluation (metrics.json's
+    ``last_eval``, made after the last iteration) when that is later than the last one in the history."""
+    try:
+        metrics = json.loads(metrics_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return window
+    last, at = metrics.get("last_eval"), metrics.get("last_eval_iteration")
+    if not last or at is None or (window["eval_iteration"] is not None and at <= window["eval_iteration"]):
+        return window
+    return {**window, **{k: last.get(k) for k in EVAL_KEYS}, "eval_iteration": int(at)}
+
+
 def last_eval_per_clip(path: Path) -> dict | None:
     """{clip name: [completed 0/1, MPJPE mm]} of the run's last evaluation (its metrics.json, written at the
     end of a run, Ctrl-C included), so that the results file tells which clips were imitated; None without it."""
@@ -144,7 +157,8 @@ def main(argv=None) -> int:
         last = int(rows[-1]["iteration"]) if rows else 0
         summary[name] = {"flags": shlex.join(configs[name]), "exit_code": codes[name], "iterations": last,
                          "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
-                         "at_common": window_means(rows, common), "at_end": window_means(rows, last),
+                         "at_common": window_means(rows, common),
+                         "at_end": with_final_eval(window_means(rows, last), args.out / name / "metrics.json"),
                          "last_eval_per_clip": last_eval_per_clip(args.out / name / "metrics.json")}
     best = pick_best(summary, args.compare) if common else None
     if best:

@@ -155,6 +155,18 @@ def test_resume_carries_the_run_to_4_iterations(first_run, tmp_path):
     assert json.loads((d / "metrics.json").read_text())["iterations_this_run"] == 2
 
 
+def test_a_run_evaluates_its_final_networks(first_run, tmp_path):
+    d = tmp_path / "run"
+    shutil.copytree(first_run["dir"], d)
+    code, text = _train("--motions", SAMPLE, "--out", str(d), "--iterations", "5", "--resume", "--eval-every", "2")
+    assert code == 0, text
+    assert "eval at iteration 4:" in text and "final eval at iteration 5:" in text
+    metrics = json.loads((d / "metrics.json").read_text())
+    assert metrics["last_eval_iteration"] == 5 and metrics["last_eval"]["eval/clips"] == 1
+    # the history keeps the periodic evaluations only
+    assert [r["iteration"] for r in _history(d) if "eval/completed" in r] == [2, 4]
+
+
 def test_init_starts_a_new_run_from_a_policy(first_run, tmp_path):
     src = _load(first_run["dir"] / "checkpoint.pt")
     d = tmp_path / "run"

@@ -13,7 +13,9 @@ and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
 runner's statistics plus ``overflow_world_steps`` (solver capacity overflows), ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
 hard-negative weights and ``elapsed_s``, and every ``eval_every`` iterations the ``eval/*`` keys of
 :func:`morph_warp.pipeline.evaluate.evaluate_clips`; continued on resume), and at the end ``curves.png`` and
-``metrics.json`` (with the last evaluation's per-clip results in ``last_eval``). With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
+``metrics.json`` (with the last evaluation's per-clip results in ``last_eval`` and its iteration in
+``last_eval_iteration``; a run of at least ``eval_every`` iterations that was not stopped by Ctrl-C evaluates its
+final networks too). With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
 
 Under ``torchrun`` (WORLD_SIZE > 1) every process runs its own worlds and the ranks train one policy
 together (:mod:`morph_warp.pipeline.distributed`); rank 0 alone writes the outputs and prints, the
@@ -490,7 +492,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     if runner.iteration < critic_only_until:
         log(f"iterations {runner.iteration + 1}-{critic_only_until}: only the critic is trained")
     ckpt_path = out / "checkpoint.pt"
-    last_eval = None
+    last_eval, last_eval_iteration = None, None
     saved_at = start_iteration if checkpoint else None
     started = time.perf_counter()
     deadline = None if cfg.minutes is None else started + 60.0 * cfg.minutes
@@ -512,6 +514,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             stats["elapsed_s"] = time.perf_counter() - started
             if main and cfg.eval_every and runner.iteration % cfg.eval_every == 0:
                 last_eval = _evaluate(reference, runner, env_cfg, cfg)
+                last_eval_iteration = runner.iteration
                 stats.update({k: v for k, v in last_eval.items() if k != "eval/per_clip"})
                 log(f"eval at iteration {runner.iteration}: {last_eval['eval/completed']:.0%} of {last_eval['eval/clips']} clips "
                     f"imitated to the end, MPJPE {last_eval['eval/mpjpe_mm']:.1f} mm")
@@ -544,6 +547,14 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             return {"iteration": runner.iteration, "env_steps": runner.env_steps, "interrupted": interrupted,
                     "checkpoint": str(out / "checkpoint.pt"), "metrics": None}
 
+    # the final networks evaluated too, so that metrics.json tells how good the policy that was saved is (skipped
+    # after Ctrl-C, which wants a quick stop, and in runs shorter than one evaluation period)
+    if (main and cfg.eval_every and not interrupted and runner.iteration % cfg.eval_every != 0
+            and runner.iteration - start_iteration >= cfg.eval_every):
+        last_eval = _evaluate(reference, runner, env_cfg, cfg)
+        last_eval_iteration = runner.iteration
+        log(f"final eval at iteration {runner.iteration}: {last_eval['eval/completed']:.0%} of {last_eval['eval/clips']} "
+            f"clips imitated to the end, MPJPE {last_eval['eval/mpjpe_mm']:.1f} mm")
     weights = env.weights.detach().cpu().numpy()
     metrics = {
         "iteration": runner.iteration, "env_steps": runner.env_steps, "wall_s_this_run": wall,
@@ -554,6 +565,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
                          ("success_rate", "mpjpe_mm", "reward/total", "episode_length", "steps_per_s", "approx_kl", "clip_fraction")},
         "hard_negative_weights": {"min": float(weights.min()), "max": float(weights.max()), "mean": float(np.mean(weights))},
         "last_eval": last_eval,
+        "last_eval_iteration": last_eval_iteration,
         "checkpoint": str(ckpt_path),
     }
     if ctx.active:
