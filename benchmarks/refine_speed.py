@@ -15,6 +15,7 @@ simulation alone and for the whole call. Writes ``benchmarks/results/<--name>.js
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import tempfile
 import time
@@ -46,9 +47,10 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-overlap-seconds", type=float, default=2.0, help="refine's --chunk-overlap-seconds (default 2)")
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     ap.add_argument("--decompose", action=argparse.BooleanOptionalAction, default=True,
-                    help="after the timed call, step an env of the same world count for the same number of steps three "
+                    help="after the timed call, step an env of the same world count for the same number of steps four "
                          "ways (env.step alone; with the policy; with the policy and the trajectory copy, as refine "
-                         "does) to show where the simulation time goes (default on)")
+                         "does; env.step alone with failed worlds restarting, as in training) to show where the "
+                         "simulation time goes (default on)")
     args = ap.parse_args(argv)
 
     from morph_warp.motion.procedural.dataset import SetConfig, generate_set
@@ -96,7 +98,8 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     """Milliseconds per policy step of an env of ``worlds`` worlds (refine's settings) on the first clips,
     for as many steps as the longest clip has: ``env_only`` (zero actions), ``with_policy`` (the policy's
     mean action each step), ``as_refine`` (also copying body_q into a (steps, N, B, 7) buffer each step,
-    as ``refine._simulate_batch`` does); beside refine's own simulate time per step (``refine``, its
+    as ``refine._simulate_batch`` does), ``env_only_restarting`` (zero actions with auto-reset: a failed world
+    restarts at its clip's first frame instead of simulating a fallen humanoid on); beside refine's own simulate time per step (``refine``, its
     simulate seconds over its batches' full steps: too low where a batch stopped early, all its worlds done). Printed as a table; returned for the JSON."""
     import numpy as np
     import torch
@@ -135,12 +138,18 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
 
     out = {"worlds": n, "steps": steps, "env_only_ms": timed(False, False), "with_policy_ms": timed(True, False),
            "as_refine_ms": timed(True, True)}
+    # the same zero-action stepping, but a world that fails (or reaches its clip's end) restarts at its clip's first
+    # frame, as in training and the env benchmark, instead of going on simulating a fallen humanoid as refine does
+    del env
+    env = ImitationEnv(reference, dataclasses.replace(_env_config(policy, worlds, 0), auto_reset=True), device=device)
+    out["env_only_restarting_ms"] = timed(False, False)
     batches = max(1, -(-units // n))
     out["refine_ms"] = simulate_s / (batches * steps) * 1e3
     print(_report.format_table(["stepping (worlds %d, %d steps)" % (n, steps), "ms/step", "world-steps/s"],
                                [[name, out[key], f"{n / out[key] * 1e3:,.0f}"] for name, key in (
                                    ("env.step alone", "env_only_ms"), ("+ policy", "with_policy_ms"),
                                    ("+ trajectory copy (refine's loop)", "as_refine_ms"),
+                                   ("env.step alone, failed worlds restart", "env_only_restarting_ms"),
                                    ("refine's simulate stage", "refine_ms"))]))
     return out
 
