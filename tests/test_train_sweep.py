@@ -1,0 +1,49 @@
+"""The sweep benchmark's choice of the best run (``benchmarks/train_sweep.py``): at the common iteration or at each
+run's end, where a run's final evaluation (metrics.json) stands in for its last periodic one."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import train_sweep  # noqa: E402
+
+
+def _rows(evals: dict, last: int) -> list[dict]:
+    """History rows 1..last with evaluations {iteration: completed share}."""
+    rows = []
+    for i in range(1, last + 1):
+        row = {"iteration": i, "success_rate": 0.1, "episode_length": 20.0, "mpjpe_mm": 200.0, "reward/total": 0.3,
+               "approx_kl": 0.01, "learning_rate": 1e-5}
+        if i in evals:
+            row.update({"eval/completed": evals[i], "eval/mpjpe_mm": 150.0})
+        rows.append(row)
+    return rows
+
+
+def test_end_comparison_uses_each_runs_final_evaluation(tmp_path):
+    # "short" iterations: 40 of them, evaluated at 20 and 40; "long": 10, evaluated at 10, and finally at 12
+    short = _rows({20: 0.1, 40: 0.3}, 40)
+    long_rows = _rows({10: 0.2}, 12)
+    (tmp_path / "metrics.json").write_text(json.dumps(
+        {"last_eval": {"eval/completed": 0.5, "eval/mpjpe_mm": 120.0}, "last_eval_iteration": 12}))
+    summary = {
+        "short": {"at_common": train_sweep.window_means(short, 12), "at_end": train_sweep.window_means(short, 40)},
+        "long": {"at_common": train_sweep.window_means(long_rows, 12),
+                 "at_end": train_sweep.with_final_eval(train_sweep.window_means(long_rows, 12), tmp_path / "metrics.json")},
+    }
+    assert summary["long"]["at_end"]["eval/completed"] == 0.5 and summary["long"]["at_end"]["eval_iteration"] == 12
+    assert summary["short"]["at_common"]["eval/completed"] is None  # no evaluation up to iteration 12
+    assert train_sweep.pick_best(summary, "common") == "long"
+    assert train_sweep.pick_best(summary, "end") == "long"
+    summary["short"]["at_end"]["eval/completed"] = 0.6
+    assert train_sweep.pick_best(summary, "common") == "long" and train_sweep.pick_best(summary, "end") == "short"
+
+
+def test_a_final_evaluation_older_than_the_history_is_ignored(tmp_path):
+    rows = _rows({10: 0.2}, 10)
+    (tmp_path / "metrics.json").write_text(json.dumps(
+        {"last_eval": {"eval/completed": 0.9, "eval/mpjpe_mm": 1.0}, "last_eval_iteration": 8}))
+    window = train_sweep.window_means(rows, 10)
+    assert train_sweep.with_final_eval(window, tmp_path / "metrics.json") == window
+    assert train_sweep.with_final_eval(window, tmp_path / "missing.json") == window
