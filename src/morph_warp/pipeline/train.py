@@ -90,7 +90,8 @@ class TrainConfig:
     """preprocessing (paper's Alg. 1): a clip whose first frame leans more than this is rotated upright (degrees)"""
     eval_every: int = 50
     """every this many iterations, simulate every training clip from its first frame with the mean action (as refine
-    does) and log eval/completed (share of clips imitated to the end) and eval/mpjpe_mm; 0: never"""
+    does) and log eval/completed (share of clips imitated to the end) and eval/mpjpe_mm; a run of at least this many
+    iterations also evaluates its final networks (metrics.json last_eval); 0: never"""
     tf32: bool = True
     """TensorFloat-32 matrix products in the PPO update and the policy on CUDA (10-bit mantissa inputs, float32
     accumulation; no effect on CPU)"""
