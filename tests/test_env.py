@@ -193,6 +193,18 @@ def test_grounded_reference_neither_sinks_nor_hovers_but_keeps_a_jump():
     assert np.abs(e.ref_lift.numpy()).max() < 1e-4
 
 
+def test_ground_offsets_window_zero_lowers_nothing():
+    from types import SimpleNamespace
+
+    from morph_warp.sim.reference import ground_offsets
+
+    ref = SimpleNamespace(fps=30.0, frame_count=6, clip_start=np.array([0, 3]), clip_length=np.array([3, 3]))
+    heights = np.array([-0.05, 0.2, 0.3, 0.1, 0.1, 0.1])
+    np.testing.assert_allclose(ground_offsets(ref, heights, 0.0), [0.05, 0, 0, 0, 0, 0], atol=1e-7)
+    # a window covering each clip: a clip in the air throughout is lowered by its least height; the other is not
+    np.testing.assert_allclose(ground_offsets(ref, heights, 0.2), [0.05, 0, 0, -0.1, -0.1, -0.1], atol=1e-7)
+
+
 def test_reset_states_and_targets_respect_the_joint_limits(env):
     from morph_warp.motion.joint_coords import default_hinge_limits
 

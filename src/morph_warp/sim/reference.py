@@ -119,8 +119,9 @@ def ground_offsets(reference: ReferenceClips, heights: np.ndarray, float_window_
     out = np.zeros(reference.frame_count, np.float32)
     for s, n in zip(reference.clip_start, reference.clip_length):
         hc = h[s:s + n]
-        lowest_near = hc.copy()
-        if half > 0:
+        if float_window_s <= 0:
+            lowest_near = np.zeros_like(hc)  # lowers nothing
+        else:
             padded = np.pad(hc, half, mode="edge")
             lowest_near = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).min(axis=-1)
         out[s:s + n] = np.where(hc < 0.0, -hc, -np.maximum(lowest_near, 0.0))
