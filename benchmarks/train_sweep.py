@@ -65,13 +65,18 @@ def window_means(rows: list[dict], upto: int, n: int = 10) -> dict:
     return out
 
 
+def read_metrics(path: Path) -> dict:
+    """A run's metrics.json (written at the end of a run, Ctrl-C included); {} without one."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
 def with_final_eval(window: dict, metrics_path: Path) -> dict:
     """``window`` (of a run's end) with its evaluation keys taken from the run's final evaluation (metrics.json's
     ``last_eval``, made after the last iteration) when that is later than the last one in the history."""
-    try:
-        metrics = json.loads(metrics_path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return window
+    metrics = read_metrics(metrics_path)
     last, at = metrics.get("last_eval"), metrics.get("last_eval_iteration")
     if not last or at is None or (window["eval_iteration"] is not None and at <= window["eval_iteration"]):
         return window
@@ -79,13 +84,9 @@ def with_final_eval(window: dict, metrics_path: Path) -> dict:
 
 
 def last_eval_per_clip(path: Path) -> dict | None:
-    """{clip name: [completed 0/1, MPJPE mm]} of the run's last evaluation (its metrics.json, written at the
-    end of a run, Ctrl-C included), so that the results file tells which clips were imitated; None without it."""
-    try:
-        last = json.loads(path.read_text()).get("last_eval") or {}
-    except (OSError, json.JSONDecodeError):
-        return None
-    return last.get("eval/per_clip")
+    """{clip name: [completed 0/1, MPJPE mm]} of the run's last evaluation (its metrics.json), so that the results
+    file tells which clips were imitated; None without it."""
+    return (read_metrics(path).get("last_eval") or {}).get("eval/per_clip")
 
 
 def pick_best(summary: dict, at: str = "common") -> str:

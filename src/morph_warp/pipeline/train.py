@@ -358,6 +358,11 @@ def _evaluate(reference, runner, env_cfg, cfg) -> dict:
     return evaluate_clips(reference, policy, device=cfg.device, batch=4096, seed=cfg.seed)
 
 
+def _eval_line(what: str, iteration: int, ev: dict) -> str:
+    return (f"{what} at iteration {iteration}: {ev['eval/completed']:.0%} of {ev['eval/clips']} clips imitated to the end, "
+            f"MPJPE {ev['eval/mpjpe_mm']:.1f} mm")
+
+
 def _mean_last(history: list[dict], key: str, n: int = 10) -> float | None:
     vals = [r[key] for r in history[-n:] if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
     return sum(vals) / len(vals) if vals else None
@@ -517,8 +522,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
                 last_eval = _evaluate(reference, runner, env_cfg, cfg)
                 last_eval_iteration = runner.iteration
                 stats.update({k: v for k, v in last_eval.items() if k != "eval/per_clip"})
-                log(f"eval at iteration {runner.iteration}: {last_eval['eval/completed']:.0%} of {last_eval['eval/clips']} clips "
-                    f"imitated to the end, MPJPE {last_eval['eval/mpjpe_mm']:.1f} mm")
+                log(_eval_line("eval", runner.iteration, last_eval))
             row = _json_safe(stats)
             if main:
                 history.append(row)
@@ -554,8 +558,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             and runner.iteration - start_iteration >= cfg.eval_every):
         last_eval = _evaluate(reference, runner, env_cfg, cfg)
         last_eval_iteration = runner.iteration
-        log(f"final eval at iteration {runner.iteration}: {last_eval['eval/completed']:.0%} of {last_eval['eval/clips']} "
-            f"clips imitated to the end, MPJPE {last_eval['eval/mpjpe_mm']:.1f} mm")
+        log(_eval_line("final eval", runner.iteration, last_eval))
     weights = env.weights.detach().cpu().numpy()
     metrics = {
         "iteration": runner.iteration, "env_steps": runner.env_steps, "wall_s_this_run": wall,
