@@ -99,8 +99,10 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     for as many steps as the longest clip has: ``env_only`` (zero actions), ``with_policy`` (the policy's
     mean action each step), ``as_refine`` (also copying body_q into a (steps, N, B, 7) buffer each step,
     as ``refine._simulate_batch`` does), ``env_only_restarting`` (zero actions with auto-reset: a failed world
-    restarts at its clip's first frame instead of simulating a fallen humanoid on); beside refine's own simulate time per step (``refine``, its
-    simulate seconds over its batches' full steps: too low where a batch stopped early, all its worlds done). Printed as a table; returned for the JSON."""
+    restarts at its clip's first frame instead of simulating a fallen humanoid on), each with the constraint
+    solver's iterations (``solver_iterations``: the slowest world's and the mean, sampled after every step);
+    beside refine's own simulate time per step (``refine``, its simulate seconds over its batches' full steps:
+    too low where a batch stopped early, all its worlds done). Printed as a table; returned for the JSON."""
     import numpy as np
     import torch
     import warp as wp
@@ -123,30 +125,47 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
         if env.obs.device.type == "cuda":
             torch.cuda.synchronize(env.obs.device)
 
-    def timed(policy_on: bool, copy: bool) -> float:
+    iterations = {}
+
+    def timed(policy_on: bool, copy: bool, name: str) -> float:
         obs = env.start_clips(start)
         env.step(zero)  # graph capture outside the timing
         obs = env.start_clips(start)
+        niter = torch.zeros((steps, n), dtype=torch.int32, device=env.obs.device)
+        solver_niter = wp.to_torch(env.worlds.solver.mjw_data.solver_niter)
         sync()
         t = time.perf_counter()
         for k in range(steps):
             obs, _, _ = env.step(policy.act(obs) if policy_on else zero)
+            niter[k] = solver_niter  # a device copy: no host sync
             if copy:
                 body[k] = wp.to_torch(env.state.body_q).view(n, b, 7)
         sync()
-        return (time.perf_counter() - t) / steps * 1e3
+        ms = (time.perf_counter() - t) / steps * 1e3
+        # the constraint solver loops until every world has converged, so on a GPU a step costs about the
+        # iterations of its slowest world (sampled here at the last solver substep of each policy step)
+        iterations[name] = {"max_per_step": float(niter.max(dim=1).values.float().mean()),
+                            "mean": float(niter.float().mean())}
+        return ms
 
-    out = {"worlds": n, "steps": steps, "env_only_ms": timed(False, False), "with_policy_ms": timed(True, False),
-           "as_refine_ms": timed(True, True)}
+    out = {"worlds": n, "steps": steps, "env_only_ms": timed(False, False, "env_only"),
+           "with_policy_ms": timed(True, False, "with_policy"), "as_refine_ms": timed(True, True, "as_refine")}
     # the same zero-action stepping, but a world that fails (or reaches its clip's end) restarts at its clip's first
     # frame, as in training and the env benchmark, instead of going on simulating a fallen humanoid as refine does
     del env
     env = ImitationEnv(reference, dataclasses.replace(_env_config(policy, worlds, 0), auto_reset=True), device=device)
-    out["env_only_restarting_ms"] = timed(False, False)
+    out["env_only_restarting_ms"] = timed(False, False, "env_only_restarting")
+    out["solver_iterations"] = iterations
     batches = max(1, -(-units // n))
     out["refine_ms"] = simulate_s / (batches * steps) * 1e3
-    print(_report.format_table(["stepping (worlds %d, %d steps)" % (n, steps), "ms/step", "world-steps/s"],
-                               [[name, out[key], f"{n / out[key] * 1e3:,.0f}"] for name, key in (
+    def row(name, key):
+        it = iterations.get(key[:-3])
+        return [name, out[key], f"{n / out[key] * 1e3:,.0f}",
+                "-" if it is None else f"{it['max_per_step']:.1f}", "-" if it is None else f"{it['mean']:.1f}"]
+
+    print(_report.format_table(["stepping (worlds %d, %d steps)" % (n, steps), "ms/step", "world-steps/s",
+                                "solver its (slowest world)", "solver its (mean)"],
+                               [row(name, key) for name, key in (
                                    ("env.step alone", "env_only_ms"), ("+ policy", "with_policy_ms"),
                                    ("+ trajectory copy (refine's loop)", "as_refine_ms"),
                                    ("env.step alone, failed worlds restart", "env_only_restarting_ms"),
