@@ -159,6 +159,32 @@ def test_reset_of_a_floating_reference_is_not_lowered():
     np.testing.assert_allclose(lowest_height(smpl_body_shapes(), e.state.body_q.numpy().reshape(2, -1, 7)), 0.2, atol=2e-3)
 
 
+def test_reset_lift_fits_the_clipped_pose_the_world_gets():
+    """Both knees bent 1.1 rad backwards (past their -0.1 rad limit), the reference's feet on the floor: the reset
+    clips the knees straight, which puts the feet 18 cm under the floor unless the lift is that of the clipped pose."""
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+    from morph_warp.motion.joint_coords import default_hinge_limits, joint_q_to_local_rotations
+    from morph_warp.motion.surface import lowest_height
+
+    clip = standing_clip(frames=10)
+    q = np.zeros((10, 76))
+    q[:, :3], q[:, 6] = clip.root_translation, 1.0
+    knees = [7 + 3 * (j - 1) for j in (4, 5)]  # first hinge (flexion) of SMPL joints 4 and 5
+    assert (default_hinge_limits()[[3, 4], 0, 0] > -1.1).all()
+    q[:, knees] = -1.1
+    rot, root = joint_q_to_local_rotations(q)
+    g, p = forward_kinematics(rot, root)
+    root[:, 2] -= lowest_height(smpl_body_shapes(), np.concatenate([p, g], -1))[0]
+    bent = Motion(joints=forward_kinematics(rot, root)[1], fps=clip.fps, rotations=rot, root_translation=root, name="bent")
+    e = ImitationEnv(build_reference([bent], 30.0), EnvConfig(world_count=2, ground_reference=False, auto_reset=False),
+                     device="cpu")
+    e.start_clips(np.zeros(2, np.int32))
+    q_sim = e.state.joint_q.numpy().reshape(2, -1)
+    np.testing.assert_allclose(q_sim[:, knees], -0.1, atol=1e-5)  # clipped straight
+    assert e.ref_lift.numpy()[0] > 0.15
+    np.testing.assert_allclose(lowest_height(smpl_body_shapes(), e.state.body_q.numpy().reshape(2, -1, 7)), 0.0, atol=1e-4)
+
+
 def _shifted_clip(clip, dz, name):
     dz = np.asarray(dz, np.float64).reshape(-1, 1)
     return Motion(joints=clip.joints + np.concatenate([np.zeros((len(dz), 2)), dz], 1)[:, None], fps=clip.fps,

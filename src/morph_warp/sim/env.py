@@ -156,10 +156,14 @@ def clamped_joint_q(joint_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
     return q
 
 
-def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: int = 65536) -> np.ndarray:
+def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: int = 65536,
+                   joint_q: np.ndarray | None = None) -> np.ndarray:
     """(len(frames),) float32 height (m; negative: below the floor z = 0) of the lowest point of the humanoid's
     collision shapes posed at each of ``frames`` (default: every frame) of ``reference``; Warp kernel on
-    ``device`` (``kernels/shape_height.py``), in blocks of ``block`` frames."""
+    ``device`` (``kernels/shape_height.py``), in blocks of ``block`` frames.
+
+    With ``joint_q`` (F, 76) the pose of frame f is the humanoid's forward kinematics of ``joint_q[f]`` instead of
+    the reference's bodies (e.g. the reset state, whose hinges are clipped into their limits)."""
     from morph_warp.kernels.shape_height import shape_height
     from morph_warp.motion.body_shapes import smpl_body_shapes
 
@@ -168,24 +172,37 @@ def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: i
     out = np.empty(len(frames), np.float32)
     for i in range(0, len(frames), block):
         f = frames[i:i + block]
-        poses = np.concatenate([reference.body_pos[f], reference.body_rot[f]], -1)
-        out[i:i + block] = shape_height(shapes, poses, device=device)[0]
+        out[i:i + block] = shape_height(shapes, _frame_poses(reference, f, joint_q), device=device)[0]
     return out
 
 
+def _frame_poses(reference: ReferenceClips, frames: np.ndarray, joint_q: np.ndarray | None) -> np.ndarray:
+    """(len(frames), 24, 7) body transforms (position, quaternion xyzw; world, metres) of ``frames``."""
+    if joint_q is None:
+        return np.concatenate([reference.body_pos[frames], reference.body_rot[frames]], -1)
+    from morph_warp.motion.joint_coords import joint_q_to_local_rotations
+    from morph_warp.motion.kinematics import forward_kinematics
+
+    rotations, root = joint_q_to_local_rotations(np.asarray(joint_q)[frames])
+    g, p = forward_kinematics(rotations, root)
+    return np.concatenate([p, g], -1)
+
+
 def start_lifts(reference: ReferenceClips, every_frame: bool = True, device=None, block: int = 65536,
-                heights: np.ndarray | None = None) -> np.ndarray:
+                joint_q: np.ndarray | None = None) -> np.ndarray:
     """(F,) float32 metres (>= 0) to raise the root of a reference state start at each frame so that the lowest
     point of the humanoid's collision shapes is not below the floor.
 
+    ``joint_q`` (F, 76): the coordinates the worlds are reset to (the env's: hinges clipped into their limits), when
+    they differ from the reference's pose. Clipping moves the limbs, and the lift must fit the pose the world gets:
+    on the grounded shared clips, lifts of the unclipped pose left 10.7% of the reset poses more than 5 mm under the
+    floor (4.7% more than 2 cm, the worst 24 cm), where the contacts threw them out at the first step.
     Only the frames an episode can start at are computed: every frame, or (``every_frame`` False) the
-    first frame of each clip; the others are 0. Warp kernel on ``device``, in blocks of ``block`` frames, unless
-    ``heights`` (F,) already holds :func:`lowest_heights` of every frame.
+    first frame of each clip; the others are 0. Warp kernel on ``device``, in blocks of ``block`` frames.
     """
     frames = np.arange(reference.frame_count) if every_frame else np.asarray(reference.clip_start)
     lift = np.zeros(reference.frame_count, np.float32)
-    h = heights[frames] if heights is not None else lowest_heights(reference, frames, device, block)
-    lift[frames] = np.maximum(0.0, -h)
+    lift[frames] = np.maximum(0.0, -lowest_heights(reference, frames, device, block, joint_q=joint_q))
     return lift
 
 
@@ -209,12 +226,9 @@ class ImitationEnv:
         if abs(reference.fps - cfg.control_hz) > 1e-6:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
         self.device = wp.get_device(device)
-        heights = None
         if cfg.ground_reference:
-            heights = lowest_heights(reference, device=self.device)
-            offsets = ground_offsets(reference, heights, cfg.float_window_s)
+            offsets = ground_offsets(reference, lowest_heights(reference, device=self.device), cfg.float_window_s)
             reference = shifted_vertically(reference, offsets)
-            heights = heights + offsets  # a vertical shift moves the lowest point by as much: no second pass
         self.reference = reference
         self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
                                             floor_height_m=cfg.floor_height_m)
@@ -239,11 +253,12 @@ class ImitationEnv:
             arr(reference.body_vel.reshape(-1, 3), wp.vec3),
             arr(reference.body_angvel.reshape(-1, 3), wp.vec3),
         )
-        self.ref_q = arr(clamped_joint_q(reference.joint_q, lay.hinge_lower, lay.hinge_upper).reshape(-1), wp.float32)
+        reset_q = clamped_joint_q(reference.joint_q, lay.hinge_lower, lay.hinge_upper)
+        self.ref_q = arr(reset_q.reshape(-1), wp.float32)
         ref_qd = np.array(reference.joint_qd, dtype=np.float32, copy=True)
         ref_qd[:, lay.hinge_dof_start:] = np.clip(ref_qd[:, lay.hinge_dof_start:], -cfg.reset_max_hinge_rate, cfg.reset_max_hinge_rate)
         self.ref_qd = arr(ref_qd.reshape(-1), wp.float32)
-        self.ref_lift = arr(start_lifts(reference, cfg.random_start, d, heights=heights) if cfg.ground_resets
+        self.ref_lift = arr(start_lifts(reference, cfg.random_start, d, joint_q=reset_q) if cfg.ground_resets
                             else np.zeros(reference.frame_count, np.float32), wp.float32)
         self.clip_start = arr(reference.clip_start, wp.int32)
         self.clip_length = arr(reference.clip_length, wp.int32)
