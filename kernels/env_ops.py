@@ -160,12 +160,24 @@ def count_overflow_kernel(
     overflow: wp.array[wp.int32],
     overflow_steps: wp.array[wp.int32],
 ):
-    """Count a policy step in which MuJoCo Warp flagged any capacity overflow in world w (its sticky
-    ``Data.overflow`` bits), then clear the bits so the next step is judged afresh."""
+    """Count a policy step in which MuJoCo Warp flagged any capacity overflow in world w (its ``Data.overflow``
+    bits gathered over the step's solver steps, ``gather_overflow_kernel``), then clear them for the next step."""
     w = wp.tid()
     if overflow[w] != 0:
         overflow_steps[w] = overflow_steps[w] + 1
         overflow[w] = 0
+
+
+@wp.kernel
+def gather_overflow_kernel(
+    overflow: wp.array[wp.int32],
+    # outputs
+    gathered: wp.array[wp.int32],
+):
+    """OR world w's MuJoCo Warp overflow bits of one solver step into ``gathered`` (SolverMuJoCo clears them
+    before every solver step, so a policy step's several solver steps are gathered one by one)."""
+    w = wp.tid()
+    gathered[w] = gathered[w] | overflow[w]
 
 
 @wp.kernel
@@ -216,6 +228,11 @@ def reset_state_numpy(frame, ref_q, ref_qd, root_com, coords, dofs, ref_lift=Non
     qd = qd.copy()
     qd[:, :3] = qd[:, :3] + np.cross(qd[:, 3:6], r)
     return q, qd
+
+
+def gather_overflow_numpy(overflow, gathered):
+    """``gathered`` after one ``gather_overflow_kernel`` launch."""
+    return np.bitwise_or(np.asarray(gathered), np.asarray(overflow))
 
 
 def count_overflow_numpy(overflow, overflow_steps):

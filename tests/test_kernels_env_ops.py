@@ -200,3 +200,12 @@ def test_count_overflow_matches_numpy_and_clears_the_bits():
     np.testing.assert_array_equal(b_arr.numpy(), want_bits)
     np.testing.assert_array_equal(s_arr.numpy(), want_steps)
     assert want_steps[0] == steps[0] and want_steps[1] == steps[1] + 1 and not want_bits.any()
+
+
+def test_gather_overflow_matches_numpy():
+    rng = np.random.default_rng(8)
+    bits = rng.integers(0, 1 << 10, size=N).astype(np.int32)
+    gathered = rng.integers(0, 1 << 10, size=N).astype(np.int32)
+    out = _i32(gathered)
+    wp.launch(K.gather_overflow_kernel, dim=N, inputs=[_i32(bits)], outputs=[out], device=DEV)
+    np.testing.assert_array_equal(out.numpy(), K.gather_overflow_numpy(bits, gathered))

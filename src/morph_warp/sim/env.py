@@ -282,6 +282,7 @@ class ImitationEnv:
         self._truncated = wp.zeros(n, dtype=wp.int32, device=d)
         self._done = wp.zeros(n, dtype=wp.int32, device=d)
         self._overflow_steps = wp.zeros(n, dtype=wp.int32, device=d)
+        self._overflow_bits = wp.zeros(n, dtype=wp.int32, device=d)  # of the solver steps of the current policy step
         self._episode_return = wp.zeros(n, dtype=wp.float32, device=d)
         self._episode_length = wp.zeros(n, dtype=wp.int32, device=d)
         self._world_clip = wp.zeros(n, dtype=wp.int32, device=d)
@@ -361,6 +362,8 @@ class ImitationEnv:
         for _ in range(self._steps):
             w.state_0.clear_forces()
             w.solver.step(w.state_0, w.state_1, w.control, None, self.sim_dt)
+            wp.launch(env_ops.gather_overflow_kernel, dim=self.world_count, inputs=[w.solver.mjw_data.overflow],
+                      outputs=[self._overflow_bits], device=self.device)
             w.state_0, w.state_1 = w.state_1, w.state_0
 
     def _step_device(self):
@@ -374,7 +377,7 @@ class ImitationEnv:
                   outputs=[w.control.joint_target_q], device=d)
         self._physics()
         wp.launch(env_ops.count_overflow_kernel, dim=n, inputs=[],
-                  outputs=[w.solver.mjw_data.overflow, self._overflow_steps], device=d)
+                  outputs=[self._overflow_bits, self._overflow_steps], device=d)
         wp.launch(env_ops.advance_frame_kernel, dim=n, inputs=[self._clip_last], outputs=[self._frame], device=d)
         s = w.state_0
         imitation.launch_reward(
