@@ -26,6 +26,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 import _report  # noqa: E402
+import _solver_load  # noqa: E402
 
 TARGET_FACTOR = 2000.0
 
@@ -100,7 +101,8 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     mean action each step), ``as_refine`` (also copying body_q into a (steps, N, B, 7) buffer each step,
     as ``refine._simulate_batch`` does), ``env_only_restarting`` (zero actions with auto-reset: a failed world
     restarts at its clip's first frame instead of simulating a fallen humanoid on), each with the constraint
-    solver's iterations (``solver_iterations``: the slowest world's and the mean, sampled after every step);
+    solver's load (``solver_load``: iterations of the slowest world and the mean, and constraint rows, sampled after every
+    step; ``_solver_load``);
     beside refine's own simulate time per step (``refine``, its simulate seconds over its batches' full steps:
     too low where a batch stopped early, all its worlds done). Printed as a table; returned for the JSON."""
     import numpy as np
@@ -125,27 +127,23 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
         if env.obs.device.type == "cuda":
             torch.cuda.synchronize(env.obs.device)
 
-    iterations = {}
+    loads = {}
 
     def timed(policy_on: bool, copy: bool, name: str) -> float:
         obs = env.start_clips(start)
         env.step(zero)  # graph capture outside the timing
         obs = env.start_clips(start)
-        niter = torch.zeros((steps, n), dtype=torch.int32, device=env.obs.device)
-        solver_niter = wp.to_torch(env.worlds.solver.mjw_data.solver_niter)
+        load = _solver_load.SolverLoad(env.worlds.solver, steps)
         sync()
         t = time.perf_counter()
         for k in range(steps):
             obs, _, _ = env.step(policy.act(obs) if policy_on else zero)
-            niter[k] = solver_niter  # a device copy: no host sync
+            load.sample()
             if copy:
                 body[k] = wp.to_torch(env.state.body_q).view(n, b, 7)
         sync()
         ms = (time.perf_counter() - t) / steps * 1e3
-        # the constraint solver loops until every world has converged, so on a GPU a step costs about the
-        # iterations of its slowest world (sampled here at the last solver substep of each policy step)
-        iterations[name] = {"max_per_step": float(niter.max(dim=1).values.float().mean()),
-                            "mean": float(niter.float().mean())}
+        loads[name] = load.summary()
         return ms
 
     out = {"worlds": n, "steps": steps, "env_only_ms": timed(False, False, "env_only"),
@@ -155,16 +153,16 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     del env
     env = ImitationEnv(reference, dataclasses.replace(_env_config(policy, worlds, 0), auto_reset=True), device=device)
     out["env_only_restarting_ms"] = timed(False, False, "env_only_restarting")
-    out["solver_iterations"] = iterations
+    out["solver_load"] = loads
     batches = max(1, -(-units // n))
     out["refine_ms"] = simulate_s / (batches * steps) * 1e3
     def row(name, key):
-        it = iterations.get(key[:-3])
-        return [name, out[key], f"{n / out[key] * 1e3:,.0f}",
-                "-" if it is None else f"{it['max_per_step']:.1f}", "-" if it is None else f"{it['mean']:.1f}"]
+        ld = loads.get(key[:-3])
+        cells = ("solver_iterations_max_per_step", "solver_iterations_mean", "constraint_rows_mean")
+        return [name, out[key], f"{n / out[key] * 1e3:,.0f}", *("-" if ld is None else f"{ld[c]:.1f}" for c in cells)]
 
     print(_report.format_table(["stepping (worlds %d, %d steps)" % (n, steps), "ms/step", "world-steps/s",
-                                "solver its (slowest world)", "solver its (mean)"],
+                                "solver its (slowest world)", "solver its (mean)", "constraint rows (mean)"],
                                [row(name, key) for name, key in (
                                    ("env.step alone", "env_only_ms"), ("+ policy", "with_policy_ms"),
                                    ("+ trajectory copy (refine's loop)", "as_refine_ms"),
