@@ -162,8 +162,9 @@ def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: i
     collision shapes posed at each of ``frames`` (default: every frame) of ``reference``; Warp kernel on
     ``device`` (``kernels/shape_height.py``), in blocks of ``block`` frames.
 
-    With ``joint_q`` (F, 76) the pose of frame f is the humanoid's forward kinematics of ``joint_q[f]`` instead of
-    the reference's bodies (e.g. the reset state, whose hinges are clipped into their limits)."""
+    With ``joint_q`` (F, 76) the pose of a frame f whose ``joint_q[f]`` differs from the reference's own coordinates
+    is the humanoid's forward kinematics of ``joint_q[f]`` (e.g. the reset state, whose hinges are clipped into their
+    limits); the other frames keep the reference's bodies, which are that same pose."""
     from morph_warp.kernels.shape_height import shape_height
     from morph_warp.motion.body_shapes import smpl_body_shapes
 
@@ -177,15 +178,21 @@ def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: i
 
 
 def _frame_poses(reference: ReferenceClips, frames: np.ndarray, joint_q: np.ndarray | None) -> np.ndarray:
-    """(len(frames), 24, 7) body transforms (position, quaternion xyzw; world, metres) of ``frames``."""
+    """(len(frames), 24, 7) body transforms (position, quaternion xyzw; world, metres) of ``frames``, posed by
+    ``joint_q`` where it differs from the reference's coordinates (forward kinematics only for those frames)."""
+    poses = np.concatenate([reference.body_pos[frames], reference.body_rot[frames]], -1)
     if joint_q is None:
-        return np.concatenate([reference.body_pos[frames], reference.body_rot[frames]], -1)
-    from morph_warp.motion.joint_coords import joint_q_to_local_rotations
-    from morph_warp.motion.kinematics import forward_kinematics
+        return poses
+    q = np.asarray(joint_q)[frames]
+    moved = np.any(q != reference.joint_q[frames], axis=1)
+    if moved.any():
+        from morph_warp.motion.joint_coords import joint_q_to_local_rotations
+        from morph_warp.motion.kinematics import forward_kinematics
 
-    rotations, root = joint_q_to_local_rotations(np.asarray(joint_q)[frames])
-    g, p = forward_kinematics(rotations, root)
-    return np.concatenate([p, g], -1)
+        rotations, root = joint_q_to_local_rotations(q[moved])
+        g, p = forward_kinematics(rotations, root)
+        poses[moved] = np.concatenate([p, g], -1)
+    return poses
 
 
 def start_lifts(reference: ReferenceClips, every_frame: bool = True, device=None, block: int = 65536,
