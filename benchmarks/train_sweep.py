@@ -15,7 +15,8 @@ it: success rate (episodes reaching the clip end), episode length, MPJPE, reward
 evaluation (every clip from frame 0 with the mean action; ``eval_every``) at or before it. The best
 config is the one with the most clips completed in its last evaluation up to ``common_iteration``
 (``--compare end``: up to its own end, i.e. after the same minutes, for runs whose iterations differ in
-size), then the lowest evaluation MPJPE (without evaluations: highest success rate, then episode length;
+size), then the largest share of the clips' frames survived in it (``eval/survived``), then the lowest evaluation
+MPJPE (without evaluations: highest success rate, then episode length;
 the training statistics depend on the action noise, the evaluation does not). It is printed and
 written to ``RUNS/best.txt``; the table goes to ``benchmarks/results/<--name>.json``, with each run's
 per-clip result of its last evaluation (which clips were imitated to the end).
@@ -41,7 +42,7 @@ if str(HERE) not in sys.path:
 import _report  # noqa: E402
 
 KEYS = ("success_rate", "episode_length", "mpjpe_mm", "reward/total", "approx_kl", "learning_rate")
-EVAL_KEYS = ("eval/completed", "eval/mpjpe_mm")
+EVAL_KEYS = ("eval/completed", "eval/survived", "eval/mpjpe_mm")
 
 
 def read_history(path: Path) -> list[dict]:
@@ -60,7 +61,7 @@ def window_means(rows: list[dict], upto: int, n: int = 10) -> dict:
         out[k] = sum(vals) / len(vals) if vals else None
     evals = [r for r in rows if int(r["iteration"]) <= upto and r.get("eval/completed") is not None]
     for k in EVAL_KEYS:
-        out[k] = float(evals[-1][k]) if evals else None
+        out[k] = float(evals[-1][k]) if evals and evals[-1].get(k) is not None else None
     out["eval_iteration"] = int(evals[-1]["iteration"]) if evals else None
     return out
 
@@ -91,13 +92,14 @@ def last_eval_per_clip(path: Path) -> dict | None:
 
 def pick_best(summary: dict, at: str = "common") -> str:
     """Name of the config with the most clips completed in its last evaluation up to the common iteration (``at``
-    "common") or up to its own end (``at`` "end": the same minutes), then the lowest evaluation MPJPE; then (equal
-    or no evaluations) the highest success rate and episode length."""
+    "common") or up to its own end (``at`` "end": the same minutes), then the largest share of the clips' frames
+    survived in it, then the lowest evaluation MPJPE (after survival: a policy that falls early has a low MPJPE over
+    its few frames); then (equal or no evaluations) the highest success rate and episode length."""
     def score(name):
         m = summary[name]["at_common" if at == "common" else "at_end"]
         mpjpe = m["eval/mpjpe_mm"]
-        return (m["eval/completed"] or 0.0, -mpjpe if mpjpe is not None else float("-inf"),
-                m["success_rate"] or 0.0, m["episode_length"] or 0.0)
+        return (m["eval/completed"] or 0.0, m.get("eval/survived") or 0.0,
+                -mpjpe if mpjpe is not None else float("-inf"), m["success_rate"] or 0.0, m["episode_length"] or 0.0)
     return max(summary, key=score)
 
 
@@ -166,7 +168,7 @@ def main(argv=None) -> int:
         (args.out / "best.txt").write_text(best + "\n")
 
     head = ("config", "exit", "iters", "succ@c", "len@c", "mpjpe@c", "succ@end", "len@end", "mpjpe@end", "lr@end",
-            "eval_done@c", "eval_mm@c", "eval_done@end", "eval_mm@end")
+            "eval_done@c", "eval_surv@c", "eval_mm@c", "eval_done@end", "eval_surv@end", "eval_mm@end")
     table = []
     for name, s in summary.items():
         c, e = s["at_common"], s["at_end"]
@@ -174,7 +176,8 @@ def main(argv=None) -> int:
         table.append((name, str(s["exit_code"]), str(s["iterations"]), f(c["success_rate"], ".3f"), f(c["episode_length"], ".1f"),
                       f(c["mpjpe_mm"], ".0f"), f(e["success_rate"], ".3f"), f(e["episode_length"], ".1f"),
                       f(e["mpjpe_mm"], ".0f"), f(e["learning_rate"], ".2e"), f(c["eval/completed"], ".3f"),
-                      f(c["eval/mpjpe_mm"], ".0f"), f(e["eval/completed"], ".3f"), f(e["eval/mpjpe_mm"], ".0f")))
+                      f(c["eval/survived"], ".3f"), f(c["eval/mpjpe_mm"], ".0f"), f(e["eval/completed"], ".3f"),
+                      f(e["eval/survived"], ".3f"), f(e["eval/mpjpe_mm"], ".0f")))
     widths = [max(len(r[i]) for r in [head, *table]) for i in range(len(head))]
     for r in [head, *table]:
         print("  ".join(v.rjust(w) for v, w in zip(r, widths)))

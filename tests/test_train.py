@@ -106,6 +106,11 @@ def test_evaluation_every_k_iterations_matches_evaluating_the_checkpoint(first_r
     assert again["eval/completed"] == last["eval/completed"] == history[1]["eval/completed"]
     assert again["eval/mpjpe_mm"] == pytest.approx(last["eval/mpjpe_mm"], rel=1e-6)
     assert sorted(last["eval/per_clip"]) == sorted(reference.names) and again["eval/mpjpe_mm"] > 0
+    assert again["eval/survived"] == pytest.approx(last["eval/survived"], rel=1e-6)
+    shares = [share for _, _, share in last["eval/per_clip"].values()]
+    assert last["eval/survived"] == pytest.approx(np.mean(shares), abs=1e-3)
+    for done, _, share in last["eval/per_clip"].values():
+        assert share == 1.0 if done else 0.0 < share < 1.0
 
 
 def test_checkpoint_loads_with_weights_only_and_holds_everything(first_run):

@@ -47,3 +47,17 @@ def test_a_final_evaluation_older_than_the_history_is_ignored(tmp_path):
     window = train_sweep.window_means(rows, 10)
     assert train_sweep.with_final_eval(window, tmp_path / "metrics.json") == window
     assert train_sweep.with_final_eval(window, tmp_path / "missing.json") == window
+
+
+def test_with_equal_completions_the_run_that_survives_longer_wins_over_a_lower_mpjpe():
+    # a policy that falls at once has a low MPJPE over its few frames: survival ranks before MPJPE
+    def window(survived, mpjpe):
+        return {"eval/completed": 0.0, "eval/survived": survived, "eval/mpjpe_mm": mpjpe, "success_rate": 0.1,
+                "episode_length": 20.0}
+    summary = {"falls_early": {"at_end": window(0.05, 90.0)}, "walks_on": {"at_end": window(0.40, 160.0)}}
+    assert train_sweep.pick_best(summary, "end") == "walks_on"
+    summary["falls_early"]["at_end"]["eval/completed"] = 0.1
+    assert train_sweep.pick_best(summary, "end") == "falls_early"
+    # histories written before eval/survived existed still compare (on completion, then MPJPE)
+    rows = _rows({10: 0.2}, 10)
+    assert train_sweep.window_means(rows, 10)["eval/survived"] is None

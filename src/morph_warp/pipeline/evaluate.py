@@ -31,7 +31,10 @@ def evaluate_clips(reference, policy, device="cpu", batch: int = 256, seed: int 
         dict: ``eval/completed`` (share of clips simulated to their end without termination),
         ``eval/mpjpe_mm`` (mean over clips of each clip's mean MPJPE over the frames it ran),
         ``eval/mpjpe_mm_completed`` (the same over the completed clips; None when none),
-        ``eval/clips``, and ``eval/per_clip``: {clip name: [completed (0/1), mpjpe mm]}.
+        ``eval/survived`` (mean over clips of the share of the clip's frames simulated before termination, 1 for a
+        completed clip: how far the policy gets where it does not finish; a clip that fails early has a low MPJPE
+        over its few frames, so MPJPE alone ranks such a policy too well), ``eval/clips``, and
+        ``eval/per_clip``: {clip name: [completed (0/1), mpjpe mm, survived share]}.
     """
     from morph_warp.pipeline.refine import simulate
 
@@ -39,10 +42,13 @@ def evaluate_clips(reference, policy, device="cpu", batch: int = 256, seed: int 
     done = [not s.failed for s in sims]
     errors = [1000.0 * clip_mpjpe_m(s) for s in sims]
     kept = [e for e, ok in zip(errors, done) if ok]
+    survived = [1.0 if ok else s.body_q.shape[0] / s.reference_pos.shape[0] for s, ok in zip(sims, done)]
     return {
         "eval/completed": float(np.mean(done)),
         "eval/mpjpe_mm": float(np.mean(errors)),
         "eval/mpjpe_mm_completed": float(np.mean(kept)) if kept else None,
+        "eval/survived": float(np.mean(survived)),
         "eval/clips": len(sims),
-        "eval/per_clip": {name: [int(ok), round(e, 1)] for name, ok, e in zip(reference.names, done, errors)},
+        "eval/per_clip": {name: [int(ok), round(e, 1), round(f, 3)]
+                          for name, ok, e, f in zip(reference.names, done, errors, survived)},
     }

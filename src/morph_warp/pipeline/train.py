@@ -90,7 +90,8 @@ class TrainConfig:
     """preprocessing (paper's Alg. 1): a clip whose first frame leans more than this is rotated upright (degrees)"""
     eval_every: int = 50
     """every this many iterations, simulate every training clip from its first frame with the mean action (as refine
-    does) and log eval/completed (share of clips imitated to the end) and eval/mpjpe_mm; a run of at least this many
+    does) and log eval/completed (share of clips imitated to the end), eval/survived (share of the clips' frames
+    simulated before termination) and eval/mpjpe_mm; a run of at least this many
     iterations also evaluates its final networks (metrics.json last_eval); 0: never"""
     tf32: bool = True
     """TensorFloat-32 matrix products in the PPO update and the policy on CUDA (10-bit mantissa inputs, float32
@@ -360,7 +361,7 @@ def _evaluate(reference, runner, env_cfg, cfg) -> dict:
 
 def _eval_line(what: str, iteration: int, ev: dict) -> str:
     return (f"{what} at iteration {iteration}: {ev['eval/completed']:.0%} of {ev['eval/clips']} clips imitated to the end, "
-            f"MPJPE {ev['eval/mpjpe_mm']:.1f} mm")
+            f"{ev['eval/survived']:.0%} of their frames survived, MPJPE {ev['eval/mpjpe_mm']:.1f} mm")
 
 
 def _mean_last(history: list[dict], key: str, n: int = 10) -> float | None:
