@@ -9,12 +9,15 @@ config (training's resets: random clip, random start frame, auto reset; hard-neg
 the same env seed for both controllers. Every episode that ends by termination counts with its length in
 policy steps; episodes that reach their clip's end are counted apart (they say nothing about falling and are
 shorter the later they start). A policy that has learnt something about a set keeps its episodes longer than
-zero actions do. Writes ``benchmarks/results/<--name>.json`` and prints a table.
+zero actions do. With ``--from-start`` each controller also simulates every clip of each set from its first frame,
+as refine does (``pipeline.evaluate.evaluate_clips``): clips completed and the share of the clips' frames survived
+(``eval/survived``). Writes ``benchmarks/results/<--name>.json`` and prints a table.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import sys
@@ -43,6 +46,19 @@ def episode_lengths(env, act, steps: int) -> tuple[list[int], int]:
     return lengths, ended
 
 
+def zero_action_policy(policy):
+    """A copy of ``policy`` whose mean action is 0 for every observation (its actor's last layer zeroed): PD onto the
+    reference, run through the same code as the policy."""
+    import torch
+
+    zero = copy.deepcopy(policy)
+    last = [m for m in zero.actor_critic.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+    return zero
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
@@ -55,12 +71,16 @@ def main() -> int:
     ap.add_argument("--name", default="survival", help="results file benchmarks/results/NAME.json")
     ap.add_argument("--env", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a field of the policy's env config (JSON value, e.g. ground_reference=true); repeatable")
+    ap.add_argument("--from-start", action="store_true",
+                    help="also simulate every clip from its first frame with each controller, as refine does "
+                         "(clips completed, share of frames survived; slow on CPU for large sets)")
     args = ap.parse_args()
 
     import torch
     import warp as wp
 
     from morph_warp.cli.common import expand_inputs
+    from morph_warp.pipeline.evaluate import evaluate_clips
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.train import load_motions
     from morph_warp.sim.env import ImitationEnv
@@ -69,6 +89,9 @@ def main() -> int:
     wp.config.log_level = wp.LOG_WARNING
     policy = load_policy(args.checkpoint, device=args.device)
     overrides = {k: json.loads(v) for k, _, v in (item.partition("=") for item in args.env)}
+    # the overrides reach the from-frame-0 simulations through the policies' env config
+    start_policy = dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, **overrides))
+    zero_policy = zero_action_policy(start_policy) if args.from_start else None
     cfg = dataclasses.replace(policy.env_config, world_count=args.worlds, hard_negative=False, random_start=True,
                               auto_reset=True, seed=args.seed, **overrides)
     rows, records = [], []
@@ -85,16 +108,27 @@ def main() -> int:
                 lengths, ended = episode_lengths(env, act, args.steps)
             record[who] = {"terminated_episodes": len(lengths), "mean_length_steps": float(np.mean(lengths)) if lengths else None,
                            "median_length_steps": float(np.median(lengths)) if lengths else None, "clip_end_episodes": ended}
+            if args.from_start:
+                ev = evaluate_clips(reference, start_policy if who == "policy" else zero_policy, device=args.device,
+                                    batch=args.worlds, seed=args.seed)
+                record[who]["from_start"] = {k.removeprefix("eval/"): v for k, v in ev.items()}
         z, p = record["zero"]["mean_length_steps"], record["policy"]["mean_length_steps"]
         record["policy_over_zero"] = p / z if z and p else None
         records.append(record)
-        rows.append([name, reference.clip_count, z, p, record["policy_over_zero"],
-                     record["zero"]["terminated_episodes"], record["policy"]["terminated_episodes"]])
-    _report.print_table(["set", "clips", "zero: mean length", "policy: mean length", "ratio", "zero: falls",
-                         "policy: falls"], rows)
+        row = [name, reference.clip_count, z, p, record["policy_over_zero"],
+               record["zero"]["terminated_episodes"], record["policy"]["terminated_episodes"]]
+        if args.from_start:
+            row += [f"{record[who]['from_start']['completed']:.2f} / {record[who]['from_start']['survived']:.3f}"
+                    for who in ("zero", "policy")]
+        rows.append(row)
+    head = ["set", "clips", "zero: mean length", "policy: mean length", "ratio", "zero: falls", "policy: falls"]
+    if args.from_start:
+        head += ["zero from frame 0: completed / survived", "policy from frame 0: completed / survived"]
+    _report.print_table(head, rows)
     payload = {"benchmark": "survival", **_report.environment(args.device),
                "settings": {"checkpoint": Path(args.checkpoint).name, "worlds": args.worlds, "steps": args.steps,
-                            "seed": args.seed, "floor_height_m": cfg.floor_height_m, "env_overrides": overrides},
+                            "seed": args.seed, "floor_height_m": cfg.floor_height_m, "env_overrides": overrides,
+                            "from_start": args.from_start},
                "sets": records}
     print(f"wrote {_report.write_result(args.name, payload)}")
     return 0
