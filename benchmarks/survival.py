@@ -89,11 +89,11 @@ def main() -> int:
     wp.config.log_level = wp.LOG_WARNING
     policy = load_policy(args.checkpoint, device=args.device)
     overrides = {k: json.loads(v) for k, _, v in (item.partition("=") for item in args.env)}
-    # the overrides reach the from-frame-0 simulations through the policies' env config
+    # the overrides reach the from-frame-0 simulations through the policies' env config, and the random starts' too
     start_policy = dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, **overrides))
     zero_policy = zero_action_policy(start_policy) if args.from_start else None
-    cfg = dataclasses.replace(policy.env_config, world_count=args.worlds, hard_negative=False, random_start=True,
-                              auto_reset=True, seed=args.seed, **overrides)
+    cfg = dataclasses.replace(start_policy.env_config, world_count=args.worlds, hard_negative=False, random_start=True,
+                              auto_reset=True, seed=args.seed)
     rows, records = [], []
     for item in args.set:
         name, _, paths = item.partition("=")

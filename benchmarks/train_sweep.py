@@ -98,7 +98,7 @@ def pick_best(summary: dict, at: str = "common") -> str:
     def score(name):
         m = summary[name]["at_common" if at == "common" else "at_end"]
         mpjpe = m["eval/mpjpe_mm"]
-        return (m["eval/completed"] or 0.0, m.get("eval/survived") or 0.0,
+        return (m["eval/completed"] or 0.0, m["eval/survived"] or 0.0,
                 -mpjpe if mpjpe is not None else float("-inf"), m["success_rate"] or 0.0, m["episode_length"] or 0.0)
     return max(summary, key=score)
 
