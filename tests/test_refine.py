@@ -442,3 +442,22 @@ def test_exported_policy_file_loads_the_same_policy(files, tmp_path):
     obs = torch.randn(3, full.observation_size)
     torch.testing.assert_close(slim.act(obs), full.act(obs))
     assert not torch.equal(full.act(obs), full.actor_critic.act_inference(obs)), "observations are normalised first"
+
+
+def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
+    """``max_body_error_m`` ends training episodes; refine (and training's evaluation) judge failure by the mean
+    error alone, so a policy trained with a bound that every frame breaks refines as one trained without it."""
+    import dataclasses
+
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import simulate
+    from morph_warp.sim.reference import build_reference
+
+    policy = load_policy(files["checkpoint"])
+    bounded = dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, max_body_error_m=1e-6))
+    reference = build_reference([standing_motion(12)], 30.0)
+    free_sims, _ = simulate(reference, policy, device="cpu", batch=1, seed=0)
+    bound_sims, _ = simulate(reference, bounded, device="cpu", batch=1, seed=0)
+    assert not free_sims[0].failed and not bound_sims[0].failed
+    assert free_sims[0].body_q.shape[0] == reference.clip_length[0] > 10
+    np.testing.assert_array_equal(bound_sims[0].body_q, free_sims[0].body_q)
