@@ -44,8 +44,8 @@ class EnvConfig:
     max_body_error_m: float | None = None
     """early termination also when any one body is farther than this from its reference (metres; none: off). At the
     mean's 0.5 m a half-fallen humanoid runs on; a bound on the worst body ends such episodes sooner (PHC trains with
-    0.25 m on the worst body). Training episodes only: refine and training's evaluation judge failure by
-    ``max_mpjpe_m`` alone (untested on a GPU)"""
+    0.25 m on the worst body; untested on a GPU, no gain on one walk on CPU). Training episodes only: refine and
+    training's evaluation judge failure by ``max_mpjpe_m`` alone"""
     max_body_speed: float = 50.0
     """a world with a body centre of mass faster than this (m/s) has exploded: it is terminated like a non-finite state.
     Such worlds (finite but absurd velocities) otherwise stay alive while their positions are near the reference and
