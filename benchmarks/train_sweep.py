@@ -120,6 +120,10 @@ def main(argv=None) -> int:
                          "whose iterations differ in size, e.g. --ppo.steps-per-env); default common")
     ap.add_argument("--resume", action="store_true",
                     help="continue every run that has OUT/NAME/checkpoint.pt (its log is appended to) for --minutes more")
+    ap.add_argument("--report-only", action="store_true",
+                    help="train nothing: compare the runs already in OUT/NAME (e.g. started by hand, or a sweep whose "
+                         "device call was cut off) and write the table; --motions, --worlds and --minutes are recorded "
+                         "as given, the flags as NAME=FLAGS say")
     args = ap.parse_args(argv)
 
     configs = {}
@@ -128,6 +132,18 @@ def main(argv=None) -> int:
         if not sep or not name.isidentifier() or name in configs:
             ap.error(f"--config wants a new NAME=FLAGS, got {item!r}")
         configs[name] = shlex.split(flags)
+    if args.report_only:
+        missing = [name for name in configs if not (args.out / name / "history.jsonl").exists()]
+        if missing:
+            ap.error(f"--report-only: no history.jsonl for {', '.join(missing)} under {args.out}")
+        codes = {name: None for name in configs}
+    else:
+        codes = launch(args, configs)
+    return report(args, configs, codes)
+
+
+def launch(args, configs: dict[str, list[str]]) -> dict[str, int]:
+    """Start one `morph-warp train` per config (the first alone until its first iteration), wait for all; exit codes."""
     args.out.mkdir(parents=True, exist_ok=True)
     procs = {}
     for i, (name, flags) in enumerate(configs.items()):
@@ -150,8 +166,12 @@ def main(argv=None) -> int:
                 p.send_signal(signal.SIGINT)
     signal.signal(signal.SIGINT, stop_runs)
     signal.signal(signal.SIGTERM, stop_runs)
-    codes = {name: p.wait() for name, (p, _) in procs.items()}
+    return {name: p.wait() for name, (p, _) in procs.items()}
 
+
+def report(args, configs: dict[str, list[str]], codes: dict[str, int | None]) -> int:
+    """Compare the runs (table on stdout, benchmarks/results/NAME.json, OUT/best.txt); 0 when every run exited 0
+    (or none was started here)."""
     histories = {name: read_history(args.out / name / "history.jsonl") for name in configs}
     reached = [len(h) and int(h[-1]["iteration"]) for h in histories.values()]
     common = min(reached) if reached else 0
@@ -173,7 +193,7 @@ def main(argv=None) -> int:
     for name, s in summary.items():
         c, e = s["at_common"], s["at_end"]
         f = (lambda v, spec: "-" if v is None else format(v, spec))
-        table.append((name, str(s["exit_code"]), str(s["iterations"]), f(c["success_rate"], ".3f"), f(c["episode_length"], ".1f"),
+        table.append((name, "-" if s["exit_code"] is None else str(s["exit_code"]), str(s["iterations"]), f(c["success_rate"], ".3f"), f(c["episode_length"], ".1f"),
                       f(c["mpjpe_mm"], ".0f"), f(e["success_rate"], ".3f"), f(e["episode_length"], ".1f"),
                       f(e["mpjpe_mm"], ".0f"), f(e["learning_rate"], ".2e"), f(c["eval/completed"], ".3f"),
                       f(c["eval/survived"], ".3f"), f(c["eval/mpjpe_mm"], ".0f"), f(e["eval/completed"], ".3f"),
@@ -183,9 +203,9 @@ def main(argv=None) -> int:
         print("  ".join(v.rjust(w) for v, w in zip(r, widths)))
     print(f"common iteration {common}; best ({args.compare}): {best}")
     _report.write_result(args.name, {**_report.environment(args.device), "common_iteration": common, "best": best, "compared_at": args.compare,
-                                     "worlds": args.worlds,
+                                     "worlds": args.worlds, "report_only": args.report_only,
                                      "minutes": args.minutes, "motions": args.motions, "runs": summary})
-    return 0 if all(c == 0 for c in codes.values()) else 1
+    return 0 if all(c in (0, None) for c in codes.values()) else 1
 
 
 if __name__ == "__main__":

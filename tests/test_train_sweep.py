@@ -5,6 +5,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import train_sweep  # noqa: E402
 
@@ -61,3 +63,27 @@ def test_with_equal_completions_the_run_that_survives_longer_wins_over_a_lower_m
     # histories written before eval/survived existed still compare (on completion, then MPJPE)
     rows = _rows({10: 0.2}, 10)
     assert train_sweep.window_means(rows, 10)["eval/survived"] is None
+
+
+def test_report_only_compares_runs_already_on_disk_without_training(tmp_path, monkeypatch, capsys):
+    import functools
+    results = tmp_path / "results"
+    monkeypatch.setattr(train_sweep._report, "write_result",
+                        functools.partial(train_sweep._report.write_result, directory=results))
+    for name, survived in (("slow", 0.2), ("fast", 0.5)):
+        rows = _rows({10: 0.0}, 10)
+        rows[-1]["eval/survived"] = survived
+        for r in rows:
+            r["env_steps"] = 2048 * r["iteration"]
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "history.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    argv = ["--out", str(tmp_path), "--motions", "WALKS/clips", "--device", "cpu", "--report-only", "--name", "t",
+            "--config", "slow=--ppo.desired-kl 0.03", "--config", "fast=--ppo.desired-kl 0.1"]
+    assert train_sweep.main(argv) == 0
+    assert (tmp_path / "best.txt").read_text() == "fast\n"
+    saved = json.loads((results / "t.json").read_text())
+    assert saved["report_only"] and saved["runs"]["fast"]["flags"] == "--ppo.desired-kl 0.1"
+    assert saved["runs"]["slow"]["exit_code"] is None and not (tmp_path / "slow" / "log.txt").exists()
+    with pytest.raises(SystemExit):  # a config without a run on disk is an error, not a silent row
+        train_sweep.main(argv + ["--config", "missing="])
+    assert "no history.jsonl for missing" in capsys.readouterr().err
