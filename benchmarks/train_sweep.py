@@ -20,6 +20,8 @@ MPJPE (without evaluations: highest success rate, then episode length;
 the training statistics depend on the action noise, the evaluation does not). It is printed and
 written to ``RUNS/best.txt``; the table goes to ``benchmarks/results/<--name>.json``, with each run's
 per-clip result of its last evaluation (which clips were imitated to the end).
+``lr@end`` is the learning rate after the last updates, ``lr_mean@end`` its mean over their Adam steps: with the
+adaptive-KL rule the rate climbs and falls within every update, so the two differ several-fold.
 ``--resume`` continues every run that has a checkpoint for ``--minutes`` more (sweeps longer than
 one device call).
 """
@@ -41,7 +43,7 @@ if str(HERE) not in sys.path:
 
 import _report  # noqa: E402
 
-KEYS = ("success_rate", "episode_length", "mpjpe_mm", "reward/total", "approx_kl", "learning_rate")
+KEYS = ("success_rate", "episode_length", "mpjpe_mm", "reward/total", "approx_kl", "learning_rate", "learning_rate_mean")
 EVAL_KEYS = ("eval/completed", "eval/survived", "eval/mpjpe_mm")
 
 
@@ -187,7 +189,7 @@ def report(args, configs: dict[str, list[str]], codes: dict[str, int | None]) ->
     if best:
         (args.out / "best.txt").write_text(best + "\n")
 
-    head = ("config", "exit", "iters", "succ@c", "len@c", "mpjpe@c", "succ@end", "len@end", "mpjpe@end", "lr@end",
+    head = ("config", "exit", "iters", "succ@c", "len@c", "mpjpe@c", "succ@end", "len@end", "mpjpe@end", "lr@end", "lr_mean@end",
             "eval_done@c", "eval_surv@c", "eval_mm@c", "eval_done@end", "eval_surv@end", "eval_mm@end")
     table = []
     for name, s in summary.items():
@@ -195,7 +197,8 @@ def report(args, configs: dict[str, list[str]], codes: dict[str, int | None]) ->
         f = (lambda v, spec: "-" if v is None else format(v, spec))
         table.append((name, "-" if s["exit_code"] is None else str(s["exit_code"]), str(s["iterations"]), f(c["success_rate"], ".3f"), f(c["episode_length"], ".1f"),
                       f(c["mpjpe_mm"], ".0f"), f(e["success_rate"], ".3f"), f(e["episode_length"], ".1f"),
-                      f(e["mpjpe_mm"], ".0f"), f(e["learning_rate"], ".2e"), f(c["eval/completed"], ".3f"),
+                      f(e["mpjpe_mm"], ".0f"), f(e["learning_rate"], ".2e"),
+                      f(e["learning_rate_mean"], ".2e"), f(c["eval/completed"], ".3f"),
                       f(c["eval/survived"], ".3f"), f(c["eval/mpjpe_mm"], ".0f"), f(e["eval/completed"], ".3f"),
                       f(e["eval/survived"], ".3f"), f(e["eval/mpjpe_mm"], ".0f")))
     widths = [max(len(r[i]) for r in [head, *table]) for i in range(len(head))]

@@ -197,7 +197,7 @@ def test_ppo_update_lowers_the_loss_on_the_rollout():
         kl = ((ac.act_inference(full.obs) - full.means).square().sum(-1) / (2 * cfg.action_std ** 2)).mean().item()
     assert after["approx_kl"] == pytest.approx(kl, rel=1e-4) and kl > 0
     assert set(stats) == {"value_loss", "surrogate_loss", "approx_kl", "clip_fraction", "explained_variance",
-                          "learning_rate"}
+                          "learning_rate", "learning_rate_mean", "learning_rate_max"}
     assert all(math.isfinite(v) for v in stats.values()) and stats["approx_kl"] > 0
 
 
@@ -211,6 +211,19 @@ def test_adaptive_learning_rate_moves_with_kl():
     stats = ppo.update(collect(env, ac, norm, cfg))
     assert stats["learning_rate"] < 1e-3
     assert ppo.optimizer.param_groups[0]["lr"] == stats["learning_rate"]
+    # the first step ran at the starting rate (no KL yet), later ones at ever lower rates
+    assert stats["learning_rate_max"] == 1e-3 > stats["learning_rate_mean"] > stats["learning_rate"]
+
+
+def test_fixed_learning_rate_is_the_rate_of_every_step():
+    torch.manual_seed(2)
+    cfg = small_config(learning_rate=1e-3, desired_kl=None)
+    env = ReachEnv(world_count=16, seed=2)
+    env.reset()
+    ac, norm = ActorCritic(2, 1, cfg), RunningNormalizer(2)
+    stats = PPO(ac, norm, cfg).update(collect(env, ac, norm, cfg))
+    assert stats["learning_rate"] == stats["learning_rate_max"] == 1e-3
+    assert stats["learning_rate_mean"] == pytest.approx(1e-3, rel=1e-12)
 
 
 def test_critic_only_update_leaves_the_actor_and_the_learning_rate():
@@ -260,7 +273,8 @@ def test_runner_stats_bootstrapping_extra_rewards_and_state_round_trip():
     stats = runner.run_iteration()
     keys = {"iteration", "env_steps", "steps_per_s", "collect_s", "update_s", "reward/reach", "reward/effort", "reward/bonus", "reward/total",
             "episodes", "episode_return", "episode_length", "success_rate", "mpjpe_mm", "value_loss",
-            "surrogate_loss", "approx_kl", "clip_fraction", "explained_variance", "learning_rate"}
+            "surrogate_loss", "approx_kl", "clip_fraction", "explained_variance", "learning_rate",
+            "learning_rate_mean", "learning_rate_max"}
     assert set(stats) == keys
     assert all(math.isfinite(stats[k]) for k in keys)
     assert stats["iteration"] == 1 and stats["env_steps"] == 6 * 8

@@ -303,7 +303,8 @@ def _fmt(v, spec: str) -> str:
 
 def format_progress(stats: dict, reward_names, target: int | None) -> str:
     """One progress line: iteration, env steps/s, each reward term (unweighted) and the total, success rate,
-    MPJPE, hard-negative weight spread (max/min), approx-KL, clip fraction, seconds since this run's start, and
+    MPJPE, hard-negative weight spread (max/min), approx-KL, clip fraction, the mean learning rate of the update's
+    Adam steps, seconds since this run's start, and
     the world-steps whose solver capacity overflowed when there were any."""
     it = f"it {stats['iteration']}" + (f"/{target}" if target is not None else "")
     rewards = " ".join(f"{n} {_fmt(stats.get(f'reward/{n}'), '.3g')}" for n in (*reward_names, "total"))
@@ -313,6 +314,7 @@ def format_progress(stats: dict, reward_names, target: int | None) -> str:
             f"success {succ} | mpjpe {_fmt(stats['mpjpe_mm'], '.1f')} mm | "
             f"hard-neg max/min {_fmt(stats['weight_spread'], '.3g')} | "
             f"kl {_fmt(stats.get('approx_kl'), '.2e')} | clipfrac {_fmt(stats.get('clip_fraction'), '.3f')} | "
+            f"lr {_fmt(stats.get('learning_rate_mean'), '.1e')} | "
             f"{_fmt(stats.get('elapsed_s'), '.0f')} s"
             + (f" | solver overflow in {stats['overflow_world_steps']:,} world-steps" if stats.get("overflow_world_steps") else ""))
 

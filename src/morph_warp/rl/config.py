@@ -40,7 +40,8 @@ class PPOConfig:
     With the fixed std 0.05 on 69 actions a fixed lr 4e-5 moved the policy by 8-12 nats per update (clip fraction 0.9)
     in a 4-world CPU smoke run, so the rate adapts (rsl_rl's rule). Side by side on the shared clips (H100, 2,048
     worlds, 4 min): 0.01 held the lr near 2e-6 and 0.03 near 2e-5, with faster growth of episode length (21.8 vs 23.6
-    steps at iteration 180) and no instability in 266 iterations"""
+    steps at iteration 180) and no instability in 266 iterations. Those are rates after the update: within an update the
+    rate climbs from there and falls back (on a CPU walk at 0.03 the steps' mean was 9x the logged rate)"""
     normalize_obs: bool = True
     """normalise observations with running mean and variance (clipped to +-5 standard deviations)"""
 

@@ -76,7 +76,10 @@ class PPO:
 
         Returns means over the minibatches of ``value_loss``, ``surrogate_loss``, ``approx_kl``,
         ``clip_fraction``; ``explained_variance`` = 1 - Var(returns - values) / Var(returns) of the
-        collection-time values (nan when the returns are constant); ``learning_rate`` after the update.
+        collection-time values (nan when the returns are constant); ``learning_rate`` after the update, and
+        ``learning_rate_mean`` / ``learning_rate_max`` over its Adam steps. With ``desired_kl`` these differ: the
+        rate climbs while the policy is still near the rollout's (the first minibatches of every update) and
+        falls back once the KL passes the target, so its value after the update understates the steps taken.
         """
         cfg = self.cfg
         with torch.no_grad():
@@ -86,7 +89,7 @@ class PPO:
             adv.sub_(adv.mean()).div_(adv.std() + 1e-8)
         keys = ("value_loss", "surrogate_loss", "approx_kl", "clip_fraction")
         sums = torch.zeros(len(keys), device=storage.device)
-        count = 0
+        count, lr_sum, lr_max = 0, 0.0, 0.0
         params = list(self.actor_critic.parameters())
         for batch in storage.minibatches(cfg.minibatches, cfg.epochs):
             out = self.losses(batch)
@@ -107,9 +110,11 @@ class PPO:
             self.optimizer.step()
             sums += torch.stack([out[k].detach() for k in keys])
             count += 1
+            lr_sum, lr_max = lr_sum + self.learning_rate, max(lr_max, self.learning_rate)
         stats = dict(zip(keys, (sums / count).tolist()))
         stats["explained_variance"] = float(explained_variance)
         stats["learning_rate"] = self.learning_rate
+        stats["learning_rate_mean"], stats["learning_rate_max"] = lr_sum / count, lr_max
         return stats
 
     def state_dict(self) -> dict:
