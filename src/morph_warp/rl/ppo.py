@@ -89,7 +89,7 @@ class PPO:
             adv.sub_(adv.mean()).div_(adv.std() + 1e-8)
         keys = ("value_loss", "surrogate_loss", "approx_kl", "clip_fraction")
         sums = torch.zeros(len(keys), device=storage.device)
-        count, lr_sum, lr_max = 0, 0.0, 0.0
+        step_rates = []  # the learning rate of every Adam step
         params = list(self.actor_critic.parameters())
         for batch in storage.minibatches(cfg.minibatches, cfg.epochs):
             out = self.losses(batch)
@@ -109,12 +109,11 @@ class PPO:
                 nn.utils.clip_grad_norm_(group, cfg.max_grad_norm)
             self.optimizer.step()
             sums += torch.stack([out[k].detach() for k in keys])
-            count += 1
-            lr_sum, lr_max = lr_sum + self.learning_rate, max(lr_max, self.learning_rate)
-        stats = dict(zip(keys, (sums / count).tolist()))
+            step_rates.append(self.learning_rate)
+        stats = dict(zip(keys, (sums / len(step_rates)).tolist()))
         stats["explained_variance"] = float(explained_variance)
         stats["learning_rate"] = self.learning_rate
-        stats["learning_rate_mean"], stats["learning_rate_max"] = lr_sum / count, lr_max
+        stats["learning_rate_mean"], stats["learning_rate_max"] = sum(step_rates) / len(step_rates), max(step_rates)
         return stats
 
     def state_dict(self) -> dict:
