@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# One GPU session's training check, end to end: a side-by-side training sweep, the best run exported as a
+# policy file, and `morph-warp refine` with it on the shared clips and on clean walks (optionally on 200 held-out
+# procedural clips).
+#
+#   bash benchmarks/sweep_and_refine.sh DATA OUT [ARM ...]
+#
+# DATA is the folder holding the shared generator outputs (mdm_dance/, mdm_text/); OUT receives the sweep's
+# table (train_sweep_<NAME>.json), the best policy (best_policy.pt) and the refine reports (refine_*.json).
+# ARMs name configs of the sweep (default: base kl10 kl30):
+#   base   the defaults                         kl10   --ppo.desired-kl 0.1
+#   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
+# Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
+# 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
+# name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder).
+# The training set is the shared clips plus 32 procedural clips (`morph-warp generate --count 32 --artifacts
+# random --clean-share 0.5 --seed 1`), as in the H100 sweeps of benchmarks/RESULTS.md.
+set -euo pipefail
+[ $# -ge 2 ] || { echo "usage: bash benchmarks/sweep_and_refine.sh DATA OUT [ARM ...]" >&2; exit 2; }
+DATA=$1 OUT=$2; shift 2
+ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
+MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
+[ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
+declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25")
+CONFIGS=()
+for arm in "${ARMS[@]}"; do
+  [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
+  CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every 20 --eval-every 25")
+done
+WORK=${WORK:-$(mktemp -d)}
+mkdir -p "$OUT" "$WORK"
+HERE=$(cd "$(dirname "$0")" && pwd)
+T0=$(date +%s)
+stage() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
+
+morph-warp generate --out "$WORK/proc" --count 32 --artifacts random --clean-share 0.5 --seed 1 --workers 4 > /dev/null &
+morph-warp generate --out "$WORK/walks" --count 8 --labels walk --artifacts none --seed 7 --workers 4 > /dev/null &
+if [ "$HELD" = 1 ]; then
+  morph-warp generate --out "$WORK/held" --count 200 --artifacts random --clean-share 0.5 --seed 2 --workers 4 > /dev/null &
+fi
+wait
+stage "clips generated in $WORK"
+
+# the sweep exits non-zero when a run failed; the comparison of the others is still worth keeping
+python3 "$HERE/train_sweep.py" --out "$WORK/runs" --minutes "$MINUTES" --worlds "$WORLDS" --device "$DEVICE" \
+  --motions "$DATA/mdm_dance" "$DATA/mdm_text" "$WORK/proc/clips" --compare end --name "$NAME" "${CONFIGS[@]}" || true
+cp "$HERE/results/$NAME.json" "$OUT/train_sweep_$NAME.json"
+BEST=$(head -n1 "$WORK/runs/best.txt" | awk '{print $1}')
+stage "swept; best run: $BEST"
+python3 "$HERE/../scripts/export_policy.py" "$WORK/runs/$BEST/checkpoint.pt" "$OUT/best_policy.pt" \
+  --rename "$WORK/=RUNS/" --rename "$DATA/=data/"
+
+refine() {  # refine SET_NAME INPUT...
+  local set=$1; shift
+  morph-warp refine "$@" "$WORK/refined_$set.npz" --checkpoint "$OUT/best_policy.pt" --device "$DEVICE" \
+    --batch 256 --json "$OUT/refine_$set.json" | tail -n 6
+  stage "refined $set"
+}
+refine shared "$DATA/mdm_dance" "$DATA/mdm_text"
+refine walks "$WORK/walks/clips"
+if [ "$HELD" = 1 ]; then refine held "$WORK/held/clips"; fi
