@@ -428,6 +428,20 @@ def test_config_flags_round_trip():
         p.parse_args(["--motions", "a", "--out", "o", "--ppo.epochs", "two"])
 
 
+def test_world_count_defaults_by_device_and_a_resumed_run_keeps_its_own(first_run):
+    from morph_warp.pipeline.train import DEFAULT_WORLDS, resolve_config
+
+    base = {"motions": [SAMPLE], "out": "o", "iterations": 1}
+    assert resolve_config(base).env.world_count == DEFAULT_WORLDS["cpu"] == 64
+    assert resolve_config({**base, "device": "cuda:1"}).env.world_count == DEFAULT_WORLDS["cuda"] == 4096
+    assert resolve_config({**base, "env": {"world_count": 7, "k_pos": 3.0}}).env.world_count == 7
+    # --init takes the policy's env config, but not the world count of the machine it was trained on
+    init = resolve_config({**base, "init": str(first_run["dir"] / "checkpoint.pt")})
+    assert init.env.world_count == 64 and init.ppo.actor_hidden == (64, 64)
+    resumed = resolve_config({**base, "out": str(first_run["dir"]), "resume": True, "device": "cuda"})
+    assert resumed.env.world_count == 4  # the count it was trained with (TINY), whatever the device now
+
+
 @pytest.mark.parametrize("argv, problem", [
     (["--motions", "missing.npy", "--iterations", "1"], "no such file"),
     (["--motions", SAMPLE], "--iterations"),

@@ -98,7 +98,8 @@ def flag_name(path: str) -> str:
     return "--" + path.replace("_", "-")
 
 
-def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None = None, exclude=()) -> list[str]:
+def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None = None, exclude=(),
+                            default_texts: dict | None = None) -> list[str]:
     """Add one flag per field of dataclass ``cls`` (recursing into dataclass-typed fields).
 
     Args:
@@ -107,11 +108,14 @@ def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None 
         prefix: dotted path of ``cls`` inside the root config ("" for the root).
         aliases: {dotted field path: extra option strings}, e.g. ``{"env.world_count": ["--worlds"]}``.
         exclude: dotted field paths that get no flag (set by the caller some other way).
+        default_texts: {dotted field path: what the help says of its default}, for fields whose default the
+            caller resolves itself (e.g. ``{"env.world_count": "4096 with --device cuda, else 64"}``).
 
     Returns:
         The dotted field paths that received flags.
     """
     aliases = aliases or {}
+    default_texts = default_texts or {}
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
     added: list[str] = []
@@ -125,11 +129,12 @@ def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None 
             continue
         tp, optional = unwrap_optional(hints[f.name])
         if dataclasses.is_dataclass(tp):
-            added += add_dataclass_arguments(parser, tp, path + ".", aliases, exclude)
+            added += add_dataclass_arguments(parser, tp, path + ".", aliases, exclude, default_texts)
             continue
         flag = flag_name(path)
         help_text = docs.get(f.name, "")
-        help_text = f"{help_text} ({_default_text(f)})" if help_text else f"({_default_text(f)})"
+        default = f"default: {default_texts[path]}" if path in default_texts else _default_text(f)
+        help_text = f"{help_text} ({default})" if help_text else f"({default})"
         help_text = help_text.replace("%", "%%")
         kwargs = dict(dest=path.replace(".", _DEST_SEP), default=argparse.SUPPRESS, help=help_text)
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING

@@ -43,11 +43,12 @@ TRAIN_SET_BY_LOOP = ("seed", "rerun_worlds", "rerun_steps", "env.seed", "env.aut
 def _add_arguments(parser) -> None:
     from morph_warp.cli.config_args import add_dataclass_arguments
     from morph_warp.pipeline.loop import LoopConfig
-    from morph_warp.pipeline.train import RUN_FIELDS, TrainConfig
+    from morph_warp.pipeline.train import RUN_FIELDS, WORLDS_DEFAULT_TEXT, TrainConfig
 
     loop_paths = add_dataclass_arguments(parser, LoopConfig, exclude=EXCLUDED)
     train_paths = add_dataclass_arguments(parser, TrainConfig, aliases=TRAIN_ALIASES,
-                                          exclude=tuple(RUN_FIELDS) + TRAIN_SET_BY_LOOP)
+                                          exclude=tuple(RUN_FIELDS) + TRAIN_SET_BY_LOOP,
+                                          default_texts={"env.world_count": WORLDS_DEFAULT_TEXT})
     parser.set_defaults(loop_paths=loop_paths, train_paths=train_paths)
 
 

@@ -29,9 +29,10 @@ EXCLUDED = ("env.seed", "env.auto_reset")
 
 def _add_config_arguments(parser) -> None:
     from morph_warp.cli.config_args import add_dataclass_arguments
-    from morph_warp.pipeline.train import TrainConfig
+    from morph_warp.pipeline.train import WORLDS_DEFAULT_TEXT, TrainConfig
 
-    parser.set_defaults(config_paths=add_dataclass_arguments(parser, TrainConfig, aliases=ALIASES, exclude=EXCLUDED))
+    parser.set_defaults(config_paths=add_dataclass_arguments(parser, TrainConfig, aliases=ALIASES, exclude=EXCLUDED,
+                                                             default_texts={"env.world_count": WORLDS_DEFAULT_TEXT}))
 
 
 def add_parser(sub) -> None:

@@ -46,6 +46,16 @@ from morph_warp.sim.env import EnvConfig, saved_env_values
 # TrainConfig fields that describe this invocation, never taken from a resumed checkpoint
 RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "init", "rerun", "format", "fps")
 _INIT_AND_RESUME = "starts a new run; --resume continues one: give one of them"
+# Worlds of a new run without --worlds, by device kind (EnvConfig's own default, 16, suits tests, not training).
+# H100: the env's rate at 4,096 worlds is 84% of that at 8,192 with half the samples per update; 2-core CPU:
+# see benchmarks/RESULTS.md, "Training speed on CPU". A resumed run keeps its own count.
+DEFAULT_WORLDS = {"cuda": 4096, "cpu": 64}
+WORLDS_DEFAULT_TEXT = f"{DEFAULT_WORLDS['cuda']} with --device cuda, {DEFAULT_WORLDS['cpu']} on cpu; a resumed run keeps its own"
+
+
+def default_world_count(device: str) -> int:
+    """Worlds of a new training run on ``device`` when none are given (:data:`DEFAULT_WORLDS`)."""
+    return DEFAULT_WORLDS["cuda" if str(device).startswith("cuda") else "cpu"]
 
 
 @dataclass
@@ -108,8 +118,9 @@ class TrainConfig:
 def resolve_config(overrides: dict) -> TrainConfig:
     """The TrainConfig of a run from the values given on the command line (a nested dict).
 
-    Without ``resume`` the given values are applied over the defaults. With ``resume`` they are
-    applied over the configs saved in ``out``'s checkpoint, except the invocation fields
+    Without ``resume`` the given values are applied over the defaults (with ``init``, over the policy's
+    env and PPO configs), and a run given no world count gets :func:`default_world_count` of its device. With
+    ``resume`` they are applied over the configs saved in ``out``'s checkpoint, except the invocation fields
     (:data:`RUN_FIELDS`), which never come from the checkpoint.
 
     Raises:
@@ -118,6 +129,10 @@ def resolve_config(overrides: dict) -> TrainConfig:
     from morph_warp.pipeline.config_dicts import config_from_dict
 
     base = None
+    env_given = overrides.get("env") or {}
+    if not overrides.get("resume") and "world_count" not in env_given:
+        device = overrides.get("device", TrainConfig.device)
+        overrides = {**overrides, "env": {**env_given, "world_count": default_world_count(device)}}
     if overrides.get("resume"):
         if overrides.get("init"):
             raise InputError("--init", _INIT_AND_RESUME)
