@@ -80,6 +80,7 @@ def test_end_to_end_refine_selects_and_reports(full_run):
         assert part in text, part
     data = _refined(full_run["out"])
     assert data.up_axis == "Z" and data.meta["tau_m"] == 0.5 and data.meta["checkpoint"].endswith("checkpoint.pt")
+    assert data.meta["batch"] == 256 and data.meta["worlds"] == 2  # no --batch on cpu: 256, at most the clip count
     run, stand = data.clips
     assert run.name.startswith("run_in_circle") and run.condition == "A person is running in circle"
     # the clean standing clip survives: simulated to its end and accepted, within a few cm
@@ -115,6 +116,16 @@ def test_end_to_end_refine_selects_and_reports(full_run):
     selected = read_motions(full_run["out"])
     np.testing.assert_allclose(selected[1].joints, stand.refined_joints)
     assert selected[1].rotations is not None and selected[0].joint_count == (24 if run.accepted else 22)
+
+
+def test_default_batch_follows_the_device(capsys):
+    from morph_warp.cli.refine_cmd import DEFAULT_BATCH, default_batch
+
+    assert default_batch("cpu") == DEFAULT_BATCH["cpu"] == 256
+    assert default_batch("cuda") == default_batch("cuda:1") == DEFAULT_BATCH["cuda"] == 4096
+    with pytest.raises(SystemExit):
+        main(["refine", "--help"])
+    assert "4096 with --device cuda" in " ".join(capsys.readouterr().out.split())
 
 
 def test_tau_zero_keeps_every_input_with_the_same_simulation(files, full_run, tmp_path):

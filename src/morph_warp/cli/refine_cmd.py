@@ -40,6 +40,9 @@ one-line warning; the output is the one --batch of that number gives, and record
 
 COLUMNS = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"))
 PER_CLIP_ROWS = 20
+# --batch without a value: a GPU keeps gaining from more worlds up to thousands (benchmarks/RESULTS.md, env
+# throughput: 1,024 worlds step at 41% of 16,384's rate on an H100), a CPU core does not
+DEFAULT_BATCH = {"cuda": 4096, "cpu": 256}
 # progress bar label of each stage of pipeline.refine.refine_motions
 STAGES = {"prepare": "preparing", "simulate": "simulating", "select": "selecting"}
 
@@ -53,7 +56,9 @@ def add_parser(sub) -> None:
     p.add_argument("--checkpoint", metavar="FILE.pt", default=None,
                    help="policy checkpoint (a checkpoint.pt of morph-warp train); default: the bundled assets/default_policy.pt")
     p.add_argument("--device", default="cpu", help="simulation and policy device: cpu, cuda, cuda:N (default: cpu)")
-    p.add_argument("--batch", type=int, default=256, help="clips simulated in parallel worlds (default: 256, or the clip count)")
+    p.add_argument("--batch", type=int, default=None,
+                   help=f"clips simulated in parallel worlds (default: {DEFAULT_BATCH['cuda']} with --device cuda, "
+                        f"{DEFAULT_BATCH['cpu']} on cpu; at most the clip count)")
     p.add_argument("--tau", type=float, default=0.5,
                    help="imitation selection: keep the refined motion when its MPJPE to the input is below this, "
                         "metres (default: 0.5)")
@@ -87,6 +92,11 @@ def add_parser(sub) -> None:
                         "OUT.shard-I-of-N.npz; default under torchrun: RANK/WORLD_SIZE; merge with refine-merge")
     add_input_arguments(p)
     p.set_defaults(func=run)
+
+
+def default_batch(device: str) -> int:
+    """``--batch`` when none is given: :data:`DEFAULT_BATCH` of the device kind."""
+    return DEFAULT_BATCH["cuda" if str(device).startswith("cuda") else "cpu"]
 
 
 def _check_arguments(args) -> None:
@@ -176,6 +186,8 @@ def run(args) -> int:
     from morph_warp.pipeline.refine import input_up_axis, read_inputs, refine_motions, write_outputs
     from morph_warp.pipeline.train import check_device
 
+    if args.batch is None:
+        args.batch = default_batch(args.device)
     _check_arguments(args)
     shard = shards.parse_shard(args.shard) if args.shard is not None else shards.shard_from_env()
     if shard is not None:
