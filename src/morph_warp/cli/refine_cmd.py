@@ -41,7 +41,7 @@ one-line warning; the output is the one --batch of that number gives, and record
 COLUMNS = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"))
 PER_CLIP_ROWS = 20
 # --batch without a value: a GPU keeps gaining from more worlds up to thousands (benchmarks/RESULTS.md, env
-# throughput: 1,024 worlds step at 41% of 16,384's rate on an H100), a CPU core does not
+# throughput on an H100: 1,024 worlds step at 38% of the rate of 16,384), a CPU core does not
 DEFAULT_BATCH = {"cuda": 4096, "cpu": 256}
 # progress bar label of each stage of pipeline.refine.refine_motions
 STAGES = {"prepare": "preparing", "simulate": "simulating", "select": "selecting"}
