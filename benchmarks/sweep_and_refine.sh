@@ -12,7 +12,9 @@
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
-# name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder).
+# name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
+# continue the named arms' runs in WORK for MINUTES more, e.g. only the best one of a first call, at the whole device's
+# rate; the clips already in WORK are kept).
 # The training set is the shared clips plus 32 procedural clips (`morph-warp generate --count 32 --artifacts
 # random --clean-share 0.5 --seed 1`), as in the H100 sweeps of benchmarks/RESULTS.md.
 set -euo pipefail
@@ -20,6 +22,7 @@ set -euo pipefail
 DATA=$1 OUT=$2; shift 2
 ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
+RESUME=${RESUME:-0}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25")
 CONFIGS=()
@@ -33,17 +36,21 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 T0=$(date +%s)
 stage() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
 
-morph-warp generate --out "$WORK/proc" --count 32 --artifacts random --clean-share 0.5 --seed 1 --workers 4 > /dev/null &
-morph-warp generate --out "$WORK/walks" --count 8 --labels walk --artifacts none --seed 7 --workers 4 > /dev/null &
-if [ "$HELD" = 1 ]; then
-  morph-warp generate --out "$WORK/held" --count 200 --artifacts random --clean-share 0.5 --seed 2 --workers 4 > /dev/null &
-fi
+generate() {  # generate SET FLAGS...: the clips of SET in WORK/SET, unless a resumed sweep has them
+  local set=$1; shift
+  [ "$RESUME" = 1 ] && [ -d "$WORK/$set/clips" ] && return 0
+  morph-warp generate --out "$WORK/$set" "$@" --workers 4 > /dev/null
+}
+generate proc --count 32 --artifacts random --clean-share 0.5 --seed 1 &
+generate walks --count 8 --labels walk --artifacts none --seed 7 &
+if [ "$HELD" = 1 ]; then generate held --count 200 --artifacts random --clean-share 0.5 --seed 2 & fi
 wait
 stage "clips generated in $WORK"
 
 # the sweep exits non-zero when a run failed; the comparison of the others is still worth keeping
 python3 "$HERE/train_sweep.py" --out "$WORK/runs" --minutes "$MINUTES" --worlds "$WORLDS" --device "$DEVICE" \
-  --motions "$DATA/mdm_dance" "$DATA/mdm_text" "$WORK/proc/clips" --compare end --name "$NAME" "${CONFIGS[@]}" || true
+  --motions "$DATA/mdm_dance" "$DATA/mdm_text" "$WORK/proc/clips" --compare end --name "$NAME" "${CONFIGS[@]}" \
+  $([ "$RESUME" = 1 ] && echo --resume) || true
 cp "$HERE/results/$NAME.json" "$OUT/train_sweep_$NAME.json"
 BEST=$(head -n1 "$WORK/runs/best.txt" | awk '{print $1}')
 stage "swept; best run: $BEST"

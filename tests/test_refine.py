@@ -119,13 +119,16 @@ def test_end_to_end_refine_selects_and_reports(full_run):
 
 
 def test_default_batch_follows_the_device(capsys):
-    from morph_warp.cli.refine_cmd import DEFAULT_BATCH, default_batch
+    from morph_warp.pipeline.loop import LoopConfig, check
+    from morph_warp.pipeline.refine import BATCH_BY_DEVICE, default_batch
 
-    assert default_batch("cpu") == DEFAULT_BATCH["cpu"] == 256
-    assert default_batch("cuda") == default_batch("cuda:1") == DEFAULT_BATCH["cuda"] == 4096
-    with pytest.raises(SystemExit):
-        main(["refine", "--help"])
-    assert "4096 with --device cuda" in " ".join(capsys.readouterr().out.split())
+    assert default_batch("cpu") == BATCH_BY_DEVICE["cpu"] == 256
+    assert default_batch("cuda") == default_batch("cuda:1") == BATCH_BY_DEVICE["cuda"] == 4096
+    for command in ("refine", "loop"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "default: 4096 with --device cuda, 256 on cpu" in " ".join(capsys.readouterr().out.split()), command
+    check(LoopConfig(out="unused"))  # the loop's batch given as none passes its checks
 
 
 def test_tau_zero_keeps_every_input_with_the_same_simulation(files, full_run, tmp_path):

@@ -43,9 +43,10 @@ TRAIN_SET_BY_LOOP = ("seed", "rerun_worlds", "rerun_steps", "env.seed", "env.aut
 def _add_arguments(parser) -> None:
     from morph_warp.cli.config_args import add_dataclass_arguments
     from morph_warp.pipeline.loop import LoopConfig
+    from morph_warp.pipeline.refine import BATCH_DEFAULT_TEXT
     from morph_warp.pipeline.train import RUN_FIELDS, WORLDS_DEFAULT_TEXT, TrainConfig
 
-    loop_paths = add_dataclass_arguments(parser, LoopConfig, exclude=EXCLUDED)
+    loop_paths = add_dataclass_arguments(parser, LoopConfig, exclude=EXCLUDED, default_texts={"batch": BATCH_DEFAULT_TEXT})
     train_paths = add_dataclass_arguments(parser, TrainConfig, aliases=TRAIN_ALIASES,
                                           exclude=tuple(RUN_FIELDS) + TRAIN_SET_BY_LOOP,
                                           default_texts={"env.world_count": WORLDS_DEFAULT_TEXT})

@@ -40,15 +40,13 @@ one-line warning; the output is the one --batch of that number gives, and record
 
 COLUMNS = (("penetrate_mm", "Penetrate mm"), ("float_mm", "Float mm"), ("skate_mm", "Skate mm"), ("pfc", "PFC"))
 PER_CLIP_ROWS = 20
-# --batch without a value: a GPU keeps gaining from more worlds up to thousands (benchmarks/RESULTS.md, env
-# throughput on an H100: 1,024 worlds step at 38% of the rate of 16,384), a CPU core does not
-DEFAULT_BATCH = {"cuda": 4096, "cpu": 256}
 # progress bar label of each stage of pipeline.refine.refine_motions
 STAGES = {"prepare": "preparing", "simulate": "simulating", "select": "selecting"}
 
 
 def add_parser(sub) -> None:
     from morph_warp.cli.common import add_input_arguments
+    from morph_warp.pipeline.refine import BATCH_DEFAULT_TEXT
 
     p = sub.add_parser("refine", help=HELP, description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", metavar="IN", help="motion files or directories (any supported format)")
@@ -57,8 +55,7 @@ def add_parser(sub) -> None:
                    help="policy checkpoint (a checkpoint.pt of morph-warp train); default: the bundled assets/default_policy.pt")
     p.add_argument("--device", default="cpu", help="simulation and policy device: cpu, cuda, cuda:N (default: cpu)")
     p.add_argument("--batch", type=int, default=None,
-                   help=f"clips simulated in parallel worlds (default: {DEFAULT_BATCH['cuda']} with --device cuda, "
-                        f"{DEFAULT_BATCH['cpu']} on cpu; at most the clip count)")
+                   help=f"clips simulated in parallel worlds (default: {BATCH_DEFAULT_TEXT}; at most the clip count)")
     p.add_argument("--tau", type=float, default=0.5,
                    help="imitation selection: keep the refined motion when its MPJPE to the input is below this, "
                         "metres (default: 0.5)")
@@ -92,11 +89,6 @@ def add_parser(sub) -> None:
                         "OUT.shard-I-of-N.npz; default under torchrun: RANK/WORLD_SIZE; merge with refine-merge")
     add_input_arguments(p)
     p.set_defaults(func=run)
-
-
-def default_batch(device: str) -> int:
-    """``--batch`` when none is given: :data:`DEFAULT_BATCH` of the device kind."""
-    return DEFAULT_BATCH["cuda" if str(device).startswith("cuda") else "cpu"]
 
 
 def _check_arguments(args) -> None:
@@ -183,7 +175,7 @@ def run(args) -> int:
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline import chunks, shards
-    from morph_warp.pipeline.refine import input_up_axis, read_inputs, refine_motions, write_outputs
+    from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs, refine_motions, write_outputs
     from morph_warp.pipeline.train import check_device
 
     if args.batch is None:

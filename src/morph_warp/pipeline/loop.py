@@ -103,8 +103,8 @@ class LoopConfig:
     """imitation selection threshold: MPJPE between input and refined motion, metres"""
     control: bool = False
     """built-in generator only: each round also fine-tunes a copy of its input generator on the same samples unrefined (self-training without the refiner) and measures it on the held-out prompts with the same refiner (round_k/generator_control.pt, heldout_control.npz/.json; the row's heldout_control), which tells what the refinement adds to fine-tuning on one's own samples"""
-    batch: int = 256
-    """clips refined in parallel worlds"""
+    batch: int | None = None
+    """clips refined in parallel worlds; none: the device's default (pipeline.refine.default_batch)"""
     sample_batch: int = 256
     """clips the built-in generator denoises together"""
     pretrain_clips: int = 2000
@@ -132,7 +132,7 @@ def check(cfg: LoopConfig) -> None:
 
     for name, low in (("rounds", 1), ("samples", 1), ("heldout", 1), ("batch", 1), ("sample_batch", 1),
                       ("pretrain_clips", 2), ("pretrain_steps", 1)):
-        if getattr(cfg, name) < low:
+        if getattr(cfg, name) is not None and getattr(cfg, name) < low:
             raise InputError("--" + name.replace("_", "-"), f"must be >= {low}, got {getattr(cfg, name)}")
     if cfg.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {cfg.seed}")
@@ -304,8 +304,9 @@ def train_refiner(cfg: LoopConfig, k: int, round_dir: Path, samples_path: Path, 
 def _refine(cfg: LoopConfig, policy, motions, log, what: str):
     from tqdm import tqdm
 
-    from morph_warp.pipeline.refine import refine_motions
+    from morph_warp.pipeline.refine import default_batch, refine_motions
 
+    batch = cfg.batch if cfg.batch is not None else default_batch(cfg.device)
     bar = tqdm(total=len(motions), desc=f"refining {what}", unit="clip", file=sys.stderr, leave=False,
                disable=len(motions) < 8)
 
@@ -314,7 +315,7 @@ def _refine(cfg: LoopConfig, policy, motions, log, what: str):
             bar.update(count)
 
     try:
-        result = refine_motions(motions, policy, device=cfg.device, batch=cfg.batch, tau_m=cfg.tau, seed=cfg.seed,
+        result = refine_motions(motions, policy, device=cfg.device, batch=batch, tau_m=cfg.tau, seed=cfg.seed,
                                 progress=progress)
     finally:
         bar.close()
