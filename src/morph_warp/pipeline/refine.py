@@ -50,17 +50,17 @@ DEFAULT_BATCH = 256
 # (benchmarks/RESULTS.md, env throughput on an H100: 1,024 worlds step at 38% of the rate of 16,384), a CPU core does not
 BATCH_BY_DEVICE = {"cuda": 4096, "cpu": DEFAULT_BATCH}
 BATCH_DEFAULT_TEXT = f"{BATCH_BY_DEVICE['cuda']} with --device cuda, {BATCH_BY_DEVICE['cpu']} on cpu"
-
-
-def default_batch(device: str) -> int:
-    """Clips simulated together on ``device`` when the user gives no batch (:data:`BATCH_BY_DEVICE`)."""
-    return BATCH_BY_DEVICE["cuda" if str(device).startswith("cuda") else "cpu"]
 # input formats whose files are Y-up (HumanML3D, MDM, features263, BVH); the rest are Z-up
 Y_UP_FORMATS = frozenset({"humanml3d", "mdm", "features263", "bvh"})
 METRIC_KEYS = ("penetrate_mm", "float_mm", "skate_mm", "pfc", "jitter", "bone_std_mm")
 _NO_FAILURE = 1 << 30
 # how many policy steps pass between checks whether every world of a batch is done (a host sync on CUDA)
 _DONE_CHECK_EVERY = 8
+
+
+def default_batch(device: str) -> int:
+    """Clips simulated together on ``device`` when the user gives no batch (:data:`BATCH_BY_DEVICE`)."""
+    return BATCH_BY_DEVICE["cuda" if str(device).startswith("cuda") else "cpu"]
 
 
 @dataclass
