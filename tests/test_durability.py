@@ -2,11 +2,8 @@
 
 import hashlib
 import io
-import os
 import random
 import signal
-import subprocess
-import sys
 import time
 import zipfile
 from pathlib import Path
@@ -18,6 +15,8 @@ import torch
 from morph_warp.assets import asset_path
 from morph_warp.errors import InputError
 from morph_warp.pipeline import checkpoint as ck
+
+from _train_process import spawn_train, wait_until
 
 SAMPLE = str(asset_path("samples/run_in_circle_results.npy"))
 TINY = ["--motions", SAMPLE, "--worlds", "2", "--checkpoint-every", "1", "--ppo.steps-per-env", "4",
@@ -145,25 +144,6 @@ def test_files_without_a_trailer_still_load_and_foreign_ones_are_refused(tmp_pat
 # ---- SIGKILL trials -----------------------------------------------------------------------------------
 
 
-def _spawn(argv, log: Path):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(log, "w") as fh:
-        return subprocess.Popen([sys.executable, "-m", "morph_warp", "train", *argv], stdout=fh,
-                                stderr=subprocess.STDOUT, env=env)
-
-
-def _wait(predicate, proc, log: Path, timeout_s: float = 120.0, poll_s: float = 0.02):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if proc.poll() is not None:
-            pytest.fail(f"training exited early ({proc.returncode}):\n{log.read_text()}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            proc.wait()
-            pytest.fail(f"timed out:\n{log.read_text()}")
-        time.sleep(poll_s)
-
-
 def _writing(d: Path) -> bool:
     return any(p.name.startswith(".checkpoint.pt.") for p in d.iterdir())
 
@@ -188,15 +168,15 @@ def test_ten_sigkills_at_random_points_leave_a_valid_checkpoint_and_resume(tmp_p
     resumed = 0
     for trial in range(10):
         d, log = tmp_path / f"run{trial}", tmp_path / f"run{trial}.log"
-        proc = _spawn([*TINY, "--out", str(d), "--iterations", "50"], log)
-        _wait(lambda: (d / "checkpoint.pt").exists(), proc, log)
+        proc = spawn_train([*TINY, "--out", str(d), "--iterations", "50"], log)
+        wait_until(lambda: (d / "checkpoint.pt").exists(), proc, log)
         if trial < 3:
             # mid-write: as soon as the next checkpoint's temporary file appears, after 0-40 ms
-            _wait(lambda: _writing(d), proc, log, poll_s=0.002)
+            wait_until(lambda: _writing(d), proc, log, poll_s=0.002)
             time.sleep(rng.uniform(0.0, 0.04))
         elif trial == 9:
             # the last trial resumes from checkpoint.prev.pt: let a few checkpoints exist
-            _wait(lambda: (d / "checkpoint.prev.pt").exists(), proc, log)
+            wait_until(lambda: (d / "checkpoint.prev.pt").exists(), proc, log)
             time.sleep(rng.uniform(0.0, 1.0))
         else:
             time.sleep(rng.uniform(0.0, 1.5))
@@ -213,7 +193,7 @@ def test_ten_sigkills_at_random_points_leave_a_valid_checkpoint_and_resume(tmp_p
                 (d / "checkpoint.pt").write_bytes(bytes(raw))
                 start = ck.load_checkpoint(d / "checkpoint.prev.pt")["iteration"]
             rlog = tmp_path / f"resume{trial}.log"
-            proc = _spawn([*TINY, "--out", str(d), "--iterations", str(killed_at + 1), "--resume"], rlog)
+            proc = spawn_train([*TINY, "--out", str(d), "--iterations", str(killed_at + 1), "--resume"], rlog)
             assert proc.wait(timeout=180) == 0, rlog.read_text()
             text = rlog.read_text()
             assert f"at iteration {start}" in text, text

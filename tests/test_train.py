@@ -3,7 +3,6 @@
 import contextlib
 import io
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -17,6 +16,8 @@ import torch
 
 from morph_warp.assets import asset_path
 from morph_warp.cli.main import main
+
+from _train_process import spawn_train, wait_until
 
 SAMPLE = str(asset_path("samples/run_in_circle_results.npy"))
 # 4 worlds, 8 steps per world per iteration, small networks, one VAE epoch: seconds per iteration on CPU
@@ -236,23 +237,6 @@ def test_init_refuses_resume_and_networks_that_do_not_fit(first_run, tmp_path, c
     assert not (d / "checkpoint.pt").exists() and not d.exists()
 
 
-def _spawn(argv, log: Path):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(log, "w") as fh:
-        return subprocess.Popen([sys.executable, "-m", "morph_warp", "train", *argv], stdout=fh, stderr=subprocess.STDOUT, env=env)
-
-
-def _wait_for(predicate, proc, log: Path, timeout_s: float = 240.0):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if proc.poll() is not None:
-            pytest.fail(f"training exited early ({proc.returncode}):\n{log.read_text()}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"timed out:\n{log.read_text()}")
-        time.sleep(0.05)
-
-
 def _last_iteration(d: Path) -> int:
     try:
         return max(int(json.loads(line)["iteration"]) for line in (d / "history.jsonl").read_text().splitlines())
@@ -263,8 +247,8 @@ def _last_iteration(d: Path) -> int:
 def test_sigkill_then_resume_then_sigint(tmp_path):
     d = tmp_path / "run"
     args = ["--motions", SAMPLE, "--out", str(d), "--minutes", "10", *TINY]
-    proc = _spawn(args, tmp_path / "kill.log")
-    _wait_for(lambda: (d / "checkpoint.pt").exists(), proc, tmp_path / "kill.log")
+    proc = spawn_train(args, tmp_path / "kill.log")
+    wait_until(lambda: (d / "checkpoint.pt").exists(), proc, tmp_path / "kill.log")
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
@@ -272,8 +256,8 @@ def test_sigkill_then_resume_then_sigint(tmp_path):
     assert killed_at >= 1
 
     # resumed (a new process), then stopped with Ctrl-C once it is past the killed run's checkpoint
-    proc = _spawn(args + ["--resume"], tmp_path / "int.log")
-    _wait_for(lambda: _last_iteration(d) > killed_at, proc, tmp_path / "int.log")
+    proc = spawn_train(args + ["--resume"], tmp_path / "int.log")
+    wait_until(lambda: _last_iteration(d) > killed_at, proc, tmp_path / "int.log")
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=120) == 130, (tmp_path / "int.log").read_text()
     text = (tmp_path / "int.log").read_text()
