@@ -144,6 +144,11 @@ def test_files_without_a_trailer_still_load_and_foreign_ones_are_refused(tmp_pat
 # ---- SIGKILL trials -----------------------------------------------------------------------------------
 
 
+def _wait(predicate, proc, log: Path, poll_s: float = 0.02) -> None:
+    """``wait_until`` with these trials' timing: a 120 s limit, and polls fine enough to kill between checkpoints."""
+    wait_until(predicate, proc, log, timeout_s=120.0, poll_s=poll_s)
+
+
 def _writing(d: Path) -> bool:
     return any(p.name.startswith(".checkpoint.pt.") for p in d.iterdir())
 
@@ -169,14 +174,14 @@ def test_ten_sigkills_at_random_points_leave_a_valid_checkpoint_and_resume(tmp_p
     for trial in range(10):
         d, log = tmp_path / f"run{trial}", tmp_path / f"run{trial}.log"
         proc = spawn_train([*TINY, "--out", str(d), "--iterations", "50"], log)
-        wait_until(lambda: (d / "checkpoint.pt").exists(), proc, log)
+        _wait(lambda: (d / "checkpoint.pt").exists(), proc, log)
         if trial < 3:
             # mid-write: as soon as the next checkpoint's temporary file appears, after 0-40 ms
-            wait_until(lambda: _writing(d), proc, log, poll_s=0.002)
+            _wait(lambda: _writing(d), proc, log, poll_s=0.002)
             time.sleep(rng.uniform(0.0, 0.04))
         elif trial == 9:
             # the last trial resumes from checkpoint.prev.pt: let a few checkpoints exist
-            wait_until(lambda: (d / "checkpoint.prev.pt").exists(), proc, log)
+            _wait(lambda: (d / "checkpoint.prev.pt").exists(), proc, log)
             time.sleep(rng.uniform(0.0, 1.0))
         else:
             time.sleep(rng.uniform(0.0, 1.5))
