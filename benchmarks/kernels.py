@@ -105,7 +105,7 @@ def make_inputs(n: int, frames: int, seed: int, device) -> dict:
              arr(ref_vel.reshape(-1, 3), wp.vec3), arr(ref_ang.reshape(-1, 3), wp.vec3)),
         frame=arr(frame, wp.int32),
         clip_last=arr(clip_last, wp.int32),
-        joints=(arr(joint_q), arr(rng.normal(size=n * dpw)), arr(joint_q + 0.1 * rng.normal(size=n * cpw))),
+        joints=(arr(joint_q), arr(rng.normal(size=n * dpw)), arr(joint_q + 0.1 * rng.normal(size=n * cpw)), arr(rng.normal(size=n * dpw))),
         ke=arr(ke),
         kd=arr(ke / 10.0),
         obs=wp.zeros((n, K.observation_size(B)), dtype=wp.float32, device=device),

@@ -14,7 +14,7 @@ gives exactly these, zero-copy); N worlds, B bodies per world, F reference frame
 - ref = (pos (F*B, 3), rot (F*B, 4), vel (F*B, 3), angvel (F*B, 3)): reference body origin positions (m),
   orientations (xyzw), origin velocities (m/s) and angular velocities (rad/s), world frame.
 - frame, clip_last (N,) integer: each world's library frame and the last frame of its clip.
-- joints = (joint_q (N*C,), joint_qd (N*D,), joint_target (N*C,)) flat Newton joint coordinates / DoFs.
+- joints = (joint_q (N*C,), joint_qd (N*D,), joint_target (N*C,), joint_target_qd (N*D,)) flat Newton joint coordinates / DoFs.
 - layout = (C coords per world, D dofs per world, first hinge coord, first hinge dof).
 - gains = (dof_ke (N*D,), dof_kd (N*D,), k_rot, k_pos, k_vel, k_angvel).
 """
@@ -110,7 +110,8 @@ def _reward(state, lib, frame, clip_last, joints, layout, gains, max_mpjpe):
     jq = joints[0].view(n, cpw)[:, hc:]
     jqd = joints[1].view(n, dpw)[:, hd:]
     jt = joints[2].view(n, cpw)[:, hc:]
-    tau = ke.view(n, dpw)[:, hd:] * (jt - jq) - kd.view(n, dpw)[:, hd:] * jqd
+    jtqd = joints[3].view(n, dpw)[:, hd:]
+    tau = ke.view(n, dpw)[:, hd:] * (jt - jq) + kd.view(n, dpw)[:, hd:] * (jtqd - jqd)
     power = (tau * jqd).abs().sum(-1)
     terms = torch.stack([
         torch.exp(-k_rot * (ang * ang).mean(-1)),

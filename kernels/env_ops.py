@@ -46,6 +46,23 @@ def apply_actions_kernel(
 
 
 @wp.kernel
+def velocity_targets_kernel(
+    ref_qd: wp.array[float],
+    frame: wp.array[wp.int32],
+    clip_last: wp.array[wp.int32],
+    dofs: int,
+    hinge_dof_start: int,
+    # outputs
+    target_qd: wp.array[float],
+):
+    """Velocity target of hinge h of world w: the reference hinge rate (rad/s) at the next frame, held at the clip's
+    last frame (the frame the position target of ``apply_actions_kernel`` reads)."""
+    w, h = wp.tid()
+    f = wp.min(frame[w] + 1, clip_last[w])
+    target_qd[w * dofs + hinge_dof_start + h] = ref_qd[f * dofs + hinge_dof_start + h]
+
+
+@wp.kernel
 def advance_frame_kernel(
     clip_last: wp.array[wp.int32],
     # outputs
@@ -199,6 +216,12 @@ def apply_actions_numpy(actions, ref_q, frame, clip_last, lower, upper, coords, 
         f = np.minimum(frame + 1, clip_last)
         t = ref_q.reshape(-1, coords)[f, hinge_start : hinge_start + h] + scale * actions
     return np.clip(t, lower, upper)
+
+
+def velocity_targets_numpy(ref_qd, frame, clip_last, dofs, hinge_dof_start, hinges):
+    """(N, hinges) velocity targets as ``velocity_targets_kernel`` writes them."""
+    f = np.minimum(frame + 1, clip_last)
+    return ref_qd.reshape(-1, dofs)[f, hinge_dof_start : hinge_dof_start + hinges]
 
 
 def combine_reward_numpy(terms, term_weights, terminated, truncated, done_before, return_before, length_before,

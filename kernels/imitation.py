@@ -32,7 +32,7 @@ Reward terms of one world after a step (unscaled; weights live in the config), c
   1 pos     exp(-k_pos * mean_b,xyz (p_ref - p_sim)^2)           (metres)
   2 vel     exp(-k_vel * mean_b,xyz (v_ref - v_sim)^2)           (m/s)
   3 angvel  exp(-k_angvel * mean_b,xyz (w_ref - w_sim)^2)        (rad/s)
-  4 energy  -sum_dof |tau * qdot| (W), tau = ke (q_target - q) - kd qdot of each hinge DoF
+  4 energy  -sum_dof |tau * qdot| (W), tau = ke (q_target - q) + kd (qdot_target - qdot) of each hinge DoF
 This is the squared-error form of the Morph code and PHC; DESIGN.md's k defaults are
 k_pos 100, k_rot 10, k_vel 0.1, k_angvel 0.1.
 """
@@ -156,6 +156,7 @@ def imitation_reward_kernel(
     joint_q: wp.array[float],
     joint_qd: wp.array[float],
     joint_target: wp.array[float],
+    joint_target_qd: wp.array[float],
     dof_ke: wp.array[float],
     dof_kd: wp.array[float],
     ref_pos: wp.array[wp.vec3],
@@ -218,7 +219,7 @@ def imitation_reward_kernel(
         qdi = joint_qd[w * dofs_per_world + hinge_dof_start + d]
         tau = dof_ke[w * dofs_per_world + hinge_dof_start + d] * (
             joint_target[w * coords_per_world + hinge_coord_start + d] - qi
-        ) - dof_kd[w * dofs_per_world + hinge_dof_start + d] * qdi
+        ) + dof_kd[w * dofs_per_world + hinge_dof_start + d] * (joint_target_qd[w * dofs_per_world + hinge_dof_start + d] - qdi)
         power += wp.abs(tau * qdi)
     m = err / fb
     if finite == 0 or not wp.isfinite(power):
@@ -274,7 +275,7 @@ def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body
     and is terminated.
 
     Args:
-        joints: (joint_q, joint_qd, joint_target) flat Newton arrays.
+        joints: (joint_q, joint_qd, joint_target_q, joint_target_qd) flat Newton arrays.
         layout: (coords_per_world, dofs_per_world, hinge_coord_start, hinge_dof_start).
         gains: (dof_ke, dof_kd, k_rot, k_pos, k_vel, k_angvel).
         out: (terms (N, 5), mpjpe (N,), terminated (N,) int32, truncated (N,) int32).
@@ -352,7 +353,8 @@ def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, la
     jq = joints[0].reshape(n, cpw)[:, hc:]
     jqd = joints[1].reshape(n, dpw)[:, hd:]
     jt = joints[2].reshape(n, cpw)[:, hc:]
-    tau = ke.reshape(n, dpw)[:, hd:] * (jt - jq) - kd.reshape(n, dpw)[:, hd:] * jqd
+    jtqd = joints[3].reshape(n, dpw)[:, hd:]
+    tau = ke.reshape(n, dpw)[:, hd:] * (jt - jq) + kd.reshape(n, dpw)[:, hd:] * (jtqd - jqd)
     terms = np.stack([
         np.exp(-k_rot * np.mean(ang**2, -1)),
         np.exp(-k_pos * np.mean((rpos[frame] - p) ** 2, (-1, -2))),

@@ -293,3 +293,28 @@ def test_a_bound_on_the_worst_body_terminates_what_the_mean_lets_run():
         assert worst_mean < 0.2
     assert ended[None] is None
     assert ended[0.2] is not None and 8 <= ended[0.2] <= 11
+
+
+def test_velocity_feedforward_targets_the_reference_rates():
+    """With ``velocity_feedforward`` each step's drives aim at the reference hinge rates of the frame the step
+    ends on (the position targets' frame); without it the velocity targets stay 0."""
+    from morph_warp.assets import asset_path
+    from morph_warp.motion.formats import read_motions
+
+    reference = build_reference(read_motions(asset_path("samples/run_in_circle_results.npy"))[:1], 30.0)
+    for on in (False, True):
+        e = ImitationEnv(reference, EnvConfig(world_count=2, random_start=False, hard_negative=False, auto_reset=False,
+                                              velocity_feedforward=on), device="cpu")
+        e.reset()
+        lay = e.layout
+        rates = e.ref_qd.numpy().reshape(reference.frame_count, -1)
+        for _ in range(3):
+            e.step(torch.zeros_like(e.actions))
+        target = e.worlds.control.joint_target_qd.numpy().reshape(2, -1)
+        frame = e.frame.cpu().numpy()
+        assert (frame == 3).all()
+        expect = rates[reference.clip_start[0] + frame, lay.hinge_dof_start:] if on else 0.0
+        np.testing.assert_array_equal(target[:, lay.hinge_dof_start:], np.broadcast_to(expect, target[:, lay.hinge_dof_start:].shape))
+        if on:
+            assert np.abs(expect).max() > 0.5, "the running clip's hinges move"
+        assert not target[:, :lay.hinge_dof_start].any(), "the free root is not driven"

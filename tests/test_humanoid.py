@@ -366,3 +366,29 @@ def test_stands_for_two_seconds(worlds, newton_mods):
     assert start[0, 0, 2] == pytest.approx(layout.rest_joint_q[2])
     assert drift < 0.05
     assert track[:, :, 1].min() > 1.3
+
+
+def test_velocity_targets_add_damping_towards_the_target_rate(worlds, newton_mods):
+    """``velocity_targets=True`` (two MuJoCo actuators per DoF): with zero velocity targets the humanoid moves as with
+    position drives alone; a velocity target on the hinges changes the motion, in the direction of the target."""
+    from morph_warp.sim.humanoid import build_humanoid_worlds
+
+    _, newton = newton_mods
+    both = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", velocity_targets=True)
+    assert both.solver.mjw_model.nu == 2 * worlds.solver.mjw_model.nu
+    layout = worlds.layout
+    rng = np.random.default_rng(8)
+    q = np.tile(layout.rest_joint_q, (WORLDS, 1))
+    q[:, 2] += 0.05
+    q[:, 7:] = rng.uniform(0.3 * layout.hinge_lower, 0.3 * layout.hinge_upper, size=(WORLDS, 69))
+    finals = {}
+    for name, w, rate in (("position", worlds, 0.0), ("zero rate", both, 0.0), ("rate", both, 2.0)):
+        control = w.model.control()
+        control.joint_target_q.assign(q.astype(np.float32).reshape(-1))
+        qd = np.zeros((WORLDS, 75), np.float32)
+        qd[:, 6:] = rate
+        control.joint_target_qd.assign(qd.reshape(-1))
+        finals[name] = _run(w, _fresh_state(w, newton, q), control, 30).joint_q.numpy().reshape(WORLDS, 76)
+    np.testing.assert_allclose(finals["zero rate"], finals["position"], atol=2e-4)
+    moved = finals["rate"][:, 7:] - finals["zero rate"][:, 7:]
+    assert np.mean(moved > 0) > 0.9, "a positive target rate pushes most hinges forward"

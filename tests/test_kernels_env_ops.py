@@ -40,6 +40,24 @@ def _frames(rng):
     return frame.astype(np.int32), clip_last.astype(np.int32)
 
 
+def test_velocity_targets_match_numpy():
+    rng = np.random.default_rng(31)
+    ref_qd = rng.normal(scale=5.0, size=F * DOFS).astype(np.float32)
+    frame, clip_last = _frames(rng)
+    sentinel = -7.0
+    target = wp.full(N * DOFS, sentinel, dtype=wp.float32, device=DEV)
+    wp.launch(K.velocity_targets_kernel, dim=(N, H), inputs=[_f32(ref_qd), _i32(frame), _i32(clip_last), DOFS, 6],
+              outputs=[target], device=DEV)
+    got = target.numpy().reshape(N, DOFS)
+    np.testing.assert_array_equal(got[:, 6:], K.velocity_targets_numpy(ref_qd, frame, clip_last, DOFS, 6, H))
+    assert np.all(got[:, :6] == sentinel), "the free root's DoFs must not be written"
+    # the next frame's rates, held at the clip's last frame
+    rows = ref_qd.reshape(F, DOFS)
+    np.testing.assert_array_equal(got[:3, 6:], rows[clip_last[:3], 6:])
+    inner = frame < clip_last
+    np.testing.assert_array_equal(got[inner, 6:], rows[frame[inner] + 1, 6:])
+
+
 @pytest.mark.parametrize("mode", [K.ACTION_ABSOLUTE, K.ACTION_RESIDUAL])
 def test_apply_actions_matches_numpy(mode):
     rng = np.random.default_rng(10 + mode)

@@ -31,7 +31,7 @@ def data():
     )
     frame = rng.integers(0, F - 1, size=N).astype(np.int32)
     clip_last = np.minimum(frame + rng.integers(0, 3, size=N), F - 1).astype(np.int32)
-    joints = tuple(rng.normal(size=s).astype(np.float32) for s in ((N * CPW,), (N * DPW,), (N * CPW,)))
+    joints = tuple(rng.normal(size=s).astype(np.float32) for s in ((N * CPW,), (N * DPW,), (N * CPW,), (N * DPW,)))
     ke = rng.uniform(100, 1000, size=N * DPW).astype(np.float32)
     kd = (ke / 10).astype(np.float32)
     return dict(body_q=body_q, body_qd=body_qd, body_com=body_com, ref=ref, frame=frame, clip_last=clip_last,

@@ -46,7 +46,7 @@ def data():
              rng.normal(size=(F * B, 3)).astype(np.float32), rng.normal(size=(F * B, 3)).astype(np.float32)),
         frame=frame,
         clip_last=clip_last,
-        joints=tuple(rng.normal(size=s).astype(np.float32) for s in ((N * cpw,), (N * dpw,), (N * cpw,))),
+        joints=tuple(rng.normal(size=s).astype(np.float32) for s in ((N * cpw,), (N * dpw,), (N * cpw,), (N * dpw,))),
         ke=ke,
         kd=(ke / 10).astype(np.float32),
     )

@@ -81,6 +81,12 @@ class EnvConfig:
     gains: str = "phc"
     """PD gain table: 'phc' or 'morph' (Morph's code). PHC's stiffer ankles hold an open-loop standing
     reference better: MPJPE after 0.83 s of zero residual actions 27 mm vs 51 mm (CPU, tests/test_env.py)"""
+    velocity_feedforward: bool = False
+    """the PD drives also aim at the reference's hinge rates of the next frame (clipped like reset states, to
+    +-``reset_max_hinge_rate``): torque kp (q_target - q) + kd (qd_ref - qd), not kp (q_target - q) - kd qd. With zero
+    velocity targets a drive lags a moving target by about kd / kp = 0.1 s (3 policy frames) for every gain of both
+    tables, which the policy must otherwise learn to lead. The torques still come from the joint drives alone (no
+    root forces). False: the paper's and PHC's drives (and every policy trained before 2026-12-21)"""
     hard_negative: bool = True
     """draw clips in proportion to their smoothed failure rate (``kernels/sampling.py``; the trainer updates the
     weights once per iteration with :meth:`ImitationEnv.update_hard_negative_weights`)"""
@@ -136,7 +142,7 @@ class EnvConfig:
         return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy], np.float32)
 
 
-SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False}
+SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False, "velocity_feedforward": False}
 """values for the ``EnvConfig`` fields a saved config (a checkpoint's) lacks because it was written before they
 existed: what the env of the run that saved it did. Fresh configs take the field defaults."""
 
@@ -240,7 +246,7 @@ class ImitationEnv:
             reference = shifted_vertically(reference, offsets)
         self.reference = reference
         self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
-                                            floor_height_m=cfg.floor_height_m)
+                                            floor_height_m=cfg.floor_height_m, velocity_targets=cfg.velocity_feedforward)
         # MuJoCo Warp prints a line per world and substep on a constraint/contact capacity overflow (thousands a
         # second in training); the env counts overflowed world-steps instead (take_overflow_steps)
         self.worlds.solver.mjw_model.opt.warn_overflow = 0
@@ -384,13 +390,17 @@ class ImitationEnv:
                           env_ops.ACTION_RESIDUAL if cfg.action_mode == "residual" else env_ops.ACTION_ABSOLUTE,
                           float(cfg.action_scale)],
                   outputs=[w.control.joint_target_q], device=d)
+        if cfg.velocity_feedforward:
+            wp.launch(env_ops.velocity_targets_kernel, dim=(n, self.hinge_count),
+                      inputs=[self.ref_qd, self._frame, self._clip_last, lay.joint_dof_count, lay.hinge_dof_start],
+                      outputs=[w.control.joint_target_qd], device=d)
         self._physics()
         wp.launch(env_ops.count_overflow_kernel, dim=n, inputs=[],
                   outputs=[self._overflow_bits, self._overflow_steps], device=d)
         wp.launch(env_ops.advance_frame_kernel, dim=n, inputs=[self._clip_last], outputs=[self._frame], device=d)
         s = w.state_0
         imitation.launch_reward(
-            s.body_q, s.body_qd, w.model.body_com, (s.joint_q, s.joint_qd, w.control.joint_target_q), self.ref,
+            s.body_q, s.body_qd, w.model.body_com, (s.joint_q, s.joint_qd, w.control.joint_target_q, w.control.joint_target_qd), self.ref,
             self._frame, self._clip_last, self.body_count,
             (lay.joint_coord_count, lay.joint_dof_count, lay.hinge_coord_start, lay.hinge_dof_start),
             (w.model.joint_target_ke, w.model.joint_target_kd, cfg.k_rot, cfg.k_pos, cfg.k_vel, cfg.k_angvel),

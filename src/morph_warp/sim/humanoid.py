@@ -129,6 +129,7 @@ def add_smpl_humanoid(
     gains: str = "morph",
     xform: wp.transform | None = None,
     spec: HumanoidSpec | None = None,
+    velocity_targets: bool = False,
 ) -> HumanoidLayout:
     """Add the SMPL humanoid to ``builder`` in SMPL body order, with PD drives on every hinge.
 
@@ -138,6 +139,10 @@ def add_smpl_humanoid(
         xform: transform applied to the standing rest pose (world frame); default identity, which
             puts the soles on z = 0.
         spec: humanoid description (default: :func:`load_humanoid_spec` of the bundled file).
+        velocity_targets: drive each hinge with ``JointTargetMode.POSITION_VELOCITY`` (torque
+            ``kp (q_target - q) + kd (qd_target - qd)``, the damping towards ``control.joint_target_qd``;
+            SolverMuJoCo makes two actuators per DoF) instead of ``POSITION`` (``kp (q_target - q) - kd qd``).
+            With zero velocity targets the two give the same torque.
 
     Returns:
         The :class:`HumanoidLayout` of the added humanoid.
@@ -162,6 +167,7 @@ def add_smpl_humanoid(
         "mujoco:solreflimit_mode": dict.fromkeys(range(3), SOLREF_MODE_MJCF_DEFAULT),
         "mujoco:solreflimit_gain_baseline": dict.fromkeys(range(3), wp.vec2(limit_ke, limit_kd)),
     }
+    mode = newton.JointTargetMode.POSITION_VELOCITY if velocity_targets else newton.JointTargetMode.POSITION
     bodies, joints = [], []
     unit = (wp.vec3(1.0, 0.0, 0.0), wp.vec3(0.0, 1.0, 0.0), wp.vec3(0.0, 0.0, 1.0))
     for j in range(n):
@@ -183,7 +189,7 @@ def add_smpl_humanoid(
                     armature=float(spec.armature[j, k]),
                     target_ke=float(kp[j]),
                     target_kd=float(kd[j]),
-                    actuator_mode=newton.JointTargetMode.POSITION,
+                    actuator_mode=mode,
                 )
                 for k in range(3)
             ]
@@ -295,6 +301,7 @@ def build_humanoid_worlds(
     spec: HumanoidSpec | None = None,
     solver_options: dict | None = None,
     floor_height_m: float = 0.0,
+    velocity_targets: bool = False,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -309,11 +316,12 @@ def build_humanoid_worlds(
         solver_options: keyword arguments for ``newton.solvers.SolverMuJoCo``, over
             :data:`DEFAULT_SOLVER_OPTIONS`.
         floor_height_m: height of the ground plane (metres); see ``EnvConfig.floor_height_m``.
+        velocity_targets: see :func:`add_smpl_humanoid`.
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
     template = newton.ModelBuilder()
-    layout = add_smpl_humanoid(template, gains=gains, spec=spec)
+    layout = add_smpl_humanoid(template, gains=gains, spec=spec, velocity_targets=velocity_targets)
     scene = newton.ModelBuilder()
     scene.replicate(template, copy_count=world_count)
     scene.add_ground_plane(height=float(floor_height_m))

@@ -1,0 +1,128 @@
+"""Where a policy's imitation error lies: each clip simulated from frame 0 with the mean action (as refine does),
+its MPJPE split into the root's position error, the error of the pose about the root, and by body and time.
+
+    python benchmarks/error_breakdown.py --checkpoint RUNS/walks8/checkpoint.pt --motions WALKS/clips --device cpu
+
+Per clip: global MPJPE (the eval's and refine's measure), pelvis error (horizontal and vertical), root-relative
+MPJPE (every body's offset from the pelvis against the reference's: posture and heading, not drift) and the
+same after turning the simulated offsets by the yaw between the two pelvises (posture alone); the global MPJPE in
+the first and last quarter of the frames it ran (drift grows over a clip); and over all clips the five bodies with
+the largest mean error. Writes ``benchmarks/results/<--name>.json`` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _report  # noqa: E402
+
+
+def hip_yaw(ref_pos: np.ndarray, left: int, right: int) -> np.ndarray:
+    """(F, 24, 3) body origins -> (F,) angle (rad) of the right-to-left hip axis about world Z: the pose's heading up
+    to a constant, so the difference of two such angles is the turn between two poses."""
+    d = ref_pos[:, left, :2] - ref_pos[:, right, :2]
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def rotate_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(F, B, 3) vectors turned by (F,) angles (rad) about world Z."""
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    out = v.copy()
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    return out
+
+
+def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -> dict:
+    """Error split of one simulated clip.
+
+    Args:
+        sim_pos: (F, 24, 3) simulated body origins, world Z-up, m.
+        ref_pos: (F, 24, 3) reference body origins of the same frames.
+        left, right: body indices of the left and right hips (their axis gives each pose's heading).
+
+    Returns:
+        dict of mm values: ``global``, ``pelvis_xy``, ``pelvis_z``, ``root_relative``, ``posture`` (root-relative after
+        aligning the headings), ``first_quarter``, ``last_quarter``, and ``per_body`` (24 mean errors).
+    """
+    err = np.linalg.norm(sim_pos - ref_pos, axis=-1)  # (F, 24)
+    rel_sim = sim_pos - sim_pos[:, :1]
+    rel_ref = ref_pos - ref_pos[:, :1]
+    turn = hip_yaw(ref_pos, left, right) - hip_yaw(sim_pos, left, right)
+    aligned = rotate_z(rel_sim, turn)
+    quarter = max(1, len(err) // 4)
+    return {
+        "global": 1000 * float(err.mean()),
+        "pelvis_xy": 1000 * float(np.linalg.norm(sim_pos[:, 0, :2] - ref_pos[:, 0, :2], axis=-1).mean()),
+        "pelvis_z": 1000 * float(np.abs(sim_pos[:, 0, 2] - ref_pos[:, 0, 2]).mean()),
+        "root_relative": 1000 * float(np.linalg.norm(rel_sim - rel_ref, axis=-1).mean()),
+        "posture": 1000 * float(np.linalg.norm(aligned - rel_ref, axis=-1).mean()),
+        "first_quarter": 1000 * float(err[:quarter].mean()),
+        "last_quarter": 1000 * float(err[-quarter:].mean()),
+        "per_body": (1000 * err.mean(axis=0)).tolist(),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
+    ap.add_argument("--motions", nargs="+", required=True, help="motion files or directories")
+    ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
+    ap.add_argument("--batch", type=int, default=64, help="parallel worlds (default 64)")
+    ap.add_argument("--name", default="error_breakdown", help="results file benchmarks/results/NAME.json")
+    args = ap.parse_args()
+
+    import warp as wp
+
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.motion.skeleton import smpl_skeleton
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import simulate
+    from morph_warp.pipeline.train import load_motions
+    from morph_warp.sim.reference import build_reference
+
+    wp.config.log_level = wp.LOG_WARNING
+    policy = load_policy(args.checkpoint, device=args.device)
+    motions = load_motions([str(p) for p in expand_inputs(args.motions)], max_tilt_deg=policy.max_tilt_deg)
+    reference = build_reference(motions, policy.env_config.control_hz)
+    names = list(smpl_skeleton().names)
+    left, right = names.index("left_hip"), names.index("right_hip")
+    sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0)
+
+    rows, clips, per_body = [], {}, []
+    keys = ("global", "pelvis_xy", "pelvis_z", "root_relative", "posture", "first_quarter", "last_quarter")
+    for name, sim in zip(reference.names, sims):
+        frames = sim.body_q.shape[0]
+        b = breakdown(sim.body_q[:, :, :3].astype(np.float64), sim.reference_pos[:frames].astype(np.float64), left, right)
+        b["completed"] = not sim.failed
+        b["survived"] = frames / sim.reference_pos.shape[0]
+        clips[name] = b
+        per_body.append(b["per_body"])
+        rows.append([name, "yes" if b["completed"] else "no", f"{b['survived']:.2f}"] + [f"{b[k]:.1f}" for k in keys])
+    mean = {k: float(np.mean([c[k] for c in clips.values()])) for k in keys}
+    rows.append(["mean", f"{np.mean([c['completed'] for c in clips.values()]):.2f}",
+                 f"{np.mean([c['survived'] for c in clips.values()]):.2f}"] + [f"{mean[k]:.1f}" for k in keys])
+    _report.print_table(["clip", "completed", "survived", "MPJPE mm", "pelvis xy", "pelvis z", "root-relative",
+                         "posture (yaw aligned)", "first quarter", "last quarter"], rows)
+    body_mean = np.mean(per_body, axis=0)
+    worst = [(names[i], round(float(body_mean[i]), 1)) for i in np.argsort(-body_mean)[:5]]
+    print("largest mean error by body (mm): " + ", ".join(f"{n} {v}" for n, v in worst))
+    payload = {"benchmark": "error_breakdown", **_report.environment(args.device),
+               "settings": {"checkpoint": Path(args.checkpoint).name, "batch": args.batch,
+                            "motions": [Path(p).name for p in args.motions]},
+               "mean_mm": mean, "worst_bodies_mm": worst, "body_names": names,
+               "per_body_mean_mm": body_mean.tolist(), "clips": clips}
+    print(f"wrote {_report.write_result(args.name, payload)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
