@@ -13,6 +13,8 @@ Reports policy steps/s (worlds x steps / s), the env/raw ratio, the GPU memory W
 physics workload of each (mean constraint rows per world and solver iterations, ``_solver_load``): the raw humanoid
 stands on its box feet (about 64 rows; CPU), the env's random-action humanoids on the sample clip are mostly out of
 contact (about 4), so that ratio compares unlike workloads; the standing one compares like with like.
+With ``--feedforward`` the env also runs with ``velocity_feedforward`` (two actuators per hinge), side by side,
+and its steps/s are reported against the plain env's.
 Writes ``benchmarks/results/<--name>.json`` (default ``env_throughput``). Target: env work adds <= 25% over raw at 8k worlds.
 """
 
@@ -73,13 +75,13 @@ def bench_raw(world_count: int, device: str, steps: int, solver_steps: int, dt: 
     return {"steps_per_s": world_count * steps / seconds, "memory_gib": mem, "finite": finite, "solver_load": load.summary()}
 
 
-def bench_env(world_count: int, device: str, steps: int, reference, random_actions: bool = True) -> dict:
+def bench_env(world_count: int, device: str, steps: int, reference, random_actions: bool = True, **config) -> dict:
     import torch
     import warp as wp
 
     from morph_warp.sim.env import EnvConfig, ImitationEnv
 
-    env = ImitationEnv(reference, EnvConfig(world_count=world_count, seed=0), device=device)
+    env = ImitationEnv(reference, EnvConfig(world_count=world_count, seed=0, **config), device=device)
     env.reset()
     gen = torch.Generator(device=env.actions.device).manual_seed(0)
     actions = torch.empty_like(env.actions)
@@ -148,6 +150,8 @@ def main() -> int:
     p.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 8192, 16384])
     p.add_argument("--steps", type=int, default=200, help="timed policy steps per size")
     p.add_argument("--name", default="env_throughput", help="results file benchmarks/results/NAME.json (default env_throughput)")
+    p.add_argument("--feedforward", action="store_true",
+                   help="also time the env with EnvConfig.velocity_feedforward (random actions), side by side")
     args = p.parse_args()
 
     import warp as wp
@@ -171,6 +175,12 @@ def main() -> int:
         gc.collect()
         stand = bench_env(n, args.device, args.steps, standing, random_actions=False)
         gc.collect()
+        if args.feedforward:
+            ff = bench_env(n, args.device, args.steps, reference, velocity_feedforward=True)
+            gc.collect()
+            env["feedforward"] = ff
+            print(f"{n} worlds: env with velocity feedforward {ff['steps_per_s']:.0f} steps/s, "
+                  f"{ff['steps_per_s'] / env['steps_per_s']:.3f} x the plain env", flush=True)
         ratio = raw["steps_per_s"] / env["steps_per_s"]
         stand_ratio = raw["steps_per_s"] / stand["steps_per_s"]
         results.append({"worlds": n, "raw": raw, "env": env, "env_overhead": ratio - 1.0,
