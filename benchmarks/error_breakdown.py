@@ -3,11 +3,12 @@ its MPJPE split into the root's position error, the error of the pose about the 
 
     python benchmarks/error_breakdown.py --checkpoint RUNS/walks8/checkpoint.pt --motions WALKS/clips --device cpu
 
-Per clip: global MPJPE (the eval's and refine's measure), pelvis error (horizontal and vertical), root-relative
-MPJPE (every body's offset from the pelvis against the reference's: posture and heading, not drift) and the
-same after turning the simulated offsets by the yaw between the two pelvises (posture alone); the global MPJPE in
-the first and last quarter of the frames it ran (drift grows over a clip); and over all clips the five bodies with
-the largest mean error. Writes ``benchmarks/results/<--name>.json`` and prints a table.
+Per clip: global MPJPE (the eval's and refine's measure), pelvis error (horizontal and vertical), the pelvis's
+signed mean error along the reference's direction of travel (negative: it trails), root-relative MPJPE (every
+body's offset from the pelvis against the reference's: posture and heading, not drift) and the same after turning
+the simulated offsets by the turn between the two hip axes (posture alone); the global MPJPE in the first and last
+quarter of the frames it ran (drift grows over a clip); the lateness L (frames) for which the simulation at frame t
+is nearest the reference at t - L (-2..4); and over all clips the five bodies with the largest mean error. Writes ``benchmarks/results/<--name>.json`` and prints a table.
 """
 
 from __future__ import annotations
@@ -41,6 +42,30 @@ def rotate_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return out
 
 
+def pelvis_along_m(sim_pos: np.ndarray, ref_pos: np.ndarray) -> float:
+    """Signed mean (m) of the horizontal pelvis error along the reference pelvis's direction of travel (central
+    differences); negative when the simulation trails. Frames where the reference stands still count as 0."""
+    step = np.gradient(ref_pos[:, 0, :2], axis=0) if len(ref_pos) > 1 else np.zeros((len(ref_pos), 2))
+    length = np.linalg.norm(step, axis=-1, keepdims=True)
+    direction = np.divide(step, length, out=np.zeros_like(step), where=length > 1e-9)
+    return float(((sim_pos[:, 0, :2] - ref_pos[:, 0, :2]) * direction).sum(-1).mean())
+
+
+def best_lag_frames(sim_pos: np.ndarray, ref_pos: np.ndarray, lags=range(-2, 5), margin: int = 5) -> int:
+    """The L in ``lags`` with the least MPJPE between the simulation at frame t and the reference at t - L, over
+    t in [max(L, 0) + margin, F - margin) (F: simulated frames); 0 when the clip is too short for that."""
+    frames = len(sim_pos)
+    best, best_err = 0, np.inf
+    for lag in lags:
+        t = np.arange(max(lag, 0) + margin, frames - margin)
+        if len(t) == 0 or (t - lag).min() < 0:
+            continue
+        e = float(np.linalg.norm(sim_pos[t] - ref_pos[t - lag], axis=-1).mean())
+        if e < best_err:
+            best, best_err = lag, e
+    return best
+
+
 def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -> dict:
     """Error split of one simulated clip.
 
@@ -50,8 +75,9 @@ def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -
         left, right: body indices of the left and right hips (their axis gives each pose's heading).
 
     Returns:
-        dict of mm values: ``global``, ``pelvis_xy``, ``pelvis_z``, ``root_relative``, ``posture`` (root-relative after
-        aligning the headings), ``first_quarter``, ``last_quarter``, and ``per_body`` (24 mean errors).
+        dict of mm values: ``global``, ``pelvis_xy``, ``pelvis_z``, ``pelvis_along`` (:func:`pelvis_along_m`),
+        ``root_relative``, ``posture`` (root-relative after aligning the headings), ``first_quarter``,
+        ``last_quarter``, ``per_body`` (24 mean errors); and ``lag_frames`` (:func:`best_lag_frames`).
     """
     err = np.linalg.norm(sim_pos - ref_pos, axis=-1)  # (F, 24)
     rel_sim = sim_pos - sim_pos[:, :1]
@@ -63,11 +89,13 @@ def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -
         "global": 1000 * float(err.mean()),
         "pelvis_xy": 1000 * float(np.linalg.norm(sim_pos[:, 0, :2] - ref_pos[:, 0, :2], axis=-1).mean()),
         "pelvis_z": 1000 * float(np.abs(sim_pos[:, 0, 2] - ref_pos[:, 0, 2]).mean()),
+        "pelvis_along": 1000 * pelvis_along_m(sim_pos, ref_pos),
         "root_relative": 1000 * float(np.linalg.norm(rel_sim - rel_ref, axis=-1).mean()),
         "posture": 1000 * float(np.linalg.norm(aligned - rel_ref, axis=-1).mean()),
         "first_quarter": 1000 * float(err[:quarter].mean()),
         "last_quarter": 1000 * float(err[-quarter:].mean()),
         "per_body": (1000 * err.mean(axis=0)).tolist(),
+        "lag_frames": best_lag_frames(sim_pos, ref_pos),
     }
 
 
@@ -98,7 +126,7 @@ def main() -> int:
     sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0)
 
     rows, clips, per_body = [], {}, []
-    keys = ("global", "pelvis_xy", "pelvis_z", "root_relative", "posture", "first_quarter", "last_quarter")
+    keys = ("global", "pelvis_xy", "pelvis_z", "pelvis_along", "root_relative", "posture", "first_quarter", "last_quarter")
     for name, sim in zip(reference.names, sims):
         frames = sim.body_q.shape[0]
         b = breakdown(sim.body_q[:, :, :3].astype(np.float64), sim.reference_pos[:frames].astype(np.float64), left, right)
@@ -106,12 +134,14 @@ def main() -> int:
         b["survived"] = frames / sim.reference_pos.shape[0]
         clips[name] = b
         per_body.append(b["per_body"])
-        rows.append([name, "yes" if b["completed"] else "no", f"{b['survived']:.2f}"] + [f"{b[k]:.1f}" for k in keys])
+        rows.append([name, "yes" if b["completed"] else "no", f"{b['survived']:.2f}"] + [f"{b[k]:.1f}" for k in keys]
+                    + [b["lag_frames"]])
     mean = {k: float(np.mean([c[k] for c in clips.values()])) for k in keys}
     rows.append(["mean", f"{np.mean([c['completed'] for c in clips.values()]):.2f}",
-                 f"{np.mean([c['survived'] for c in clips.values()]):.2f}"] + [f"{mean[k]:.1f}" for k in keys])
-    _report.print_table(["clip", "completed", "survived", "MPJPE mm", "pelvis xy", "pelvis z", "root-relative",
-                         "posture (yaw aligned)", "first quarter", "last quarter"], rows)
+                 f"{np.mean([c['survived'] for c in clips.values()]):.2f}"] + [f"{mean[k]:.1f}" for k in keys]
+                + [f"{np.mean([c['lag_frames'] for c in clips.values()]):.1f}"])
+    _report.print_table(["clip", "completed", "survived", "MPJPE mm", "pelvis xy", "pelvis z", "pelvis along travel",
+                         "root-relative", "posture (yaw aligned)", "first quarter", "last quarter", "lag (frames)"], rows)
     body_mean = np.mean(per_body, axis=0)
     worst = [(names[i], round(float(body_mean[i]), 1)) for i in np.argsort(-body_mean)[:5]]
     print("largest mean error by body (mm): " + ", ".join(f"{n} {v}" for n, v in worst))

@@ -51,3 +51,15 @@ def test_drift_shows_in_the_last_quarter_and_per_body():
     b = E.breakdown(sim, ref, LEFT, RIGHT)
     assert b["last_quarter"] > 3 * b["first_quarter"]
     assert int(np.argmax(b["per_body"])) == 5
+
+
+def test_a_trailing_body_is_late_and_behind():
+    """A simulation that is the reference two frames late trails it along the walk by two frames' travel."""
+    ref = _poses(frames=60)
+    sim = ref.copy()
+    sim[2:] = ref[:-2]
+    b = E.breakdown(sim, ref, LEFT, RIGHT)
+    assert b["lag_frames"] == 2
+    per_frame = 2.0 / 59  # metres the pelvis travels per frame
+    assert b["pelvis_along"] == pytest.approx(-1000 * 2 * per_frame * 58 / 60, rel=1e-6)
+    assert E.best_lag_frames(ref, ref) == 0
