@@ -35,11 +35,10 @@ def hip_yaw(ref_pos: np.ndarray, left: int, right: int) -> np.ndarray:
 
 def rotate_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """(F, B, 3) vectors turned by (F,) angles (rad) about world Z."""
-    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
-    out = v.copy()
-    out[..., 0] = c * v[..., 0] - s * v[..., 1]
-    out[..., 1] = s * v[..., 0] + c * v[..., 1]
-    return out
+    from morph_warp.motion import quat
+
+    zeros = np.zeros_like(angle)
+    return quat.rotate(quat.from_axis_angle(np.stack([zeros, zeros, angle], -1))[:, None], v)
 
 
 def pelvis_along_m(sim_pos: np.ndarray, ref_pos: np.ndarray) -> float:
