@@ -147,6 +147,9 @@ def main() -> int:
     ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
     ap.add_argument("--batch", type=int, default=64, help="parallel worlds (default 64)")
     ap.add_argument("--zero-actions", action="store_true", help="simulate with zero actions (PD onto the reference) instead of the policy")
+    ap.add_argument("--starts", type=int, default=1,
+                    help="simulate each clip also from K-1 later frames, evenly spaced over its first 80%% (default 1: frame 0 only), "
+                         "so that policies that fall early still give standing feet to measure")
     ap.add_argument("--name", default="foot_slip", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args()
 
@@ -166,6 +169,9 @@ def main() -> int:
 
         policy = zero_action_policy(policy)
     motions = load_motions([str(p) for p in expand_inputs(args.motions)], max_tilt_deg=policy.max_tilt_deg)
+    if args.starts > 1:
+        motions = [m.frames(int(k * 0.8 * m.frame_count / args.starts), m.frame_count).copy(name=f"{m.name}@{k}")
+                   for m in motions for k in range(args.starts)]
     reference = build_reference(motions, policy.env_config.control_hz)
     sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0)
     shapes = smpl_body_shapes()
@@ -194,7 +200,7 @@ def main() -> int:
     print("control, a foot box on the floor pushed sideways: " + ", ".join(f"{c['push_mg']} mg -> {c['drift_mm_s']:.1f} mm/s" for c in control))
     payload = {"benchmark": "foot_slip", **_report.environment(args.device),
                "settings": {"checkpoint": Path(args.checkpoint).name, "batch": args.batch, "zero_actions": args.zero_actions,
-                            "motions": [Path(p).name for p in args.motions], "floor_m": floor,
+                            "motions": [Path(p).name for p in args.motions], "starts": args.starts, "floor_m": floor,
                             "min_standing_corners": MIN_STANDING_CORNERS, "control_hz": policy.env_config.control_hz},
                "all": total, "clips": clips, "box_push_control": control}
     print(f"wrote {_report.write_result(args.name, payload)}")
