@@ -88,3 +88,12 @@ def format_table(header: list[str], rows: list[list]) -> str:
 
 def print_table(header: list[str], rows: list[list]) -> None:
     print(format_table(header, rows))
+
+
+def add_rollout_arguments(ap) -> None:
+    """The flags of the benchmarks that simulate clips from frame 0 with a trained policy (as refine does):
+    --checkpoint, --motions, --device, --batch."""
+    ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
+    ap.add_argument("--motions", nargs="+", required=True, help="motion files or directories")
+    ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
+    ap.add_argument("--batch", type=int, default=64, help="parallel worlds (default 64)")

@@ -100,10 +100,7 @@ def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
-    ap.add_argument("--motions", nargs="+", required=True, help="motion files or directories")
-    ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
-    ap.add_argument("--batch", type=int, default=64, help="parallel worlds (default 64)")
+    _report.add_rollout_arguments(ap)
     ap.add_argument("--name", default="error_breakdown", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args()
 

@@ -1,5 +1,7 @@
-"""Do the simulated feet slide while they stand on the floor? Each clip simulated from frame 0 (as refine does), with
-the policy's mean action or with zero actions, and the motion of its flat-standing foot boxes measured.
+"""How far the simulated feet slide while they stand flat on the floor (mm per frame), policy against zero actions.
+
+Each clip is simulated from frame 0 (as refine does), with the policy's mean action or with zero actions, and the
+motion of its flat-standing foot boxes is measured.
 
     python benchmarks/foot_slip.py --checkpoint RUNS/walks8/checkpoint.pt --motions WALKS/clips --device cpu
     python benchmarks/foot_slip.py --checkpoint RUNS/walks8/checkpoint.pt --motions WALKS/clips --zero-actions
@@ -142,10 +144,7 @@ def _fmt(v) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
-    ap.add_argument("--motions", nargs="+", required=True, help="motion files or directories")
-    ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
-    ap.add_argument("--batch", type=int, default=64, help="parallel worlds (default 64)")
+    _report.add_rollout_arguments(ap)
     ap.add_argument("--zero-actions", action="store_true", help="simulate with zero actions (PD onto the reference) instead of the policy")
     ap.add_argument("--starts", type=int, default=1,
                     help="simulate each clip also from K-1 later frames, evenly spaced over its first 80%% (default 1: frame 0 only), "
