@@ -8,8 +8,9 @@ motion of its flat-standing foot boxes is measured.
 
 A foot box (the four foot and toe boxes of the humanoid) *stands* in a transition t -> t+1 of the policy rate when at
 least 3 of its 8 corners are at or below the simulated floor (``EnvConfig.floor_height_m``) in both frames: it is
-pressed flat into the soft contact. A box *touches* when at least one corner is (flat, or on an edge or corner). Its *slip* is the horizontal displacement of the centroid of those corners
-(mm per frame), its *twist* the turn of those corners about their centroid (degrees per frame). Static friction gives
+pressed flat into the soft contact. A box *touches* when at least one corner is (flat, or on an edge or corner).
+A standing box's *slip* is the horizontal displacement of the centroid of its standing corners (mm per frame), its
+*twist* the turn of those corners about their centroid (degrees per frame). Static friction gives
 0 for both; the refine metric Skate (``metrics.physical``) counts every foot point within 5 mm of the floor, swing
 feet brushing it included, so it cannot tell a dragged foot from a sliding one. As a control, a lone box of the
 foot's size is pushed along the same floor with the same solver (:func:`box_push_drift`). Writes
