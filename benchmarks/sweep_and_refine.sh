@@ -11,6 +11,7 @@
 #   base   the defaults                         kl10   --ppo.desired-kl 0.1
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
 #   kl10ff --ppo.desired-kl 0.1 --env.velocity-feedforward
+#   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
@@ -26,7 +27,8 @@ MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:
 RESUME=${RESUME:-0}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
-                [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward")
+                [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
+                [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
