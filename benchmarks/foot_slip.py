@@ -106,7 +106,7 @@ def box_push_drift(push_fractions, env_config, device: str = "cpu") -> list[dict
     import newton
     import warp as wp
 
-    from morph_warp.sim.humanoid import DEFAULT_SOLVER_OPTIONS, load_humanoid_spec
+    from morph_warp.sim.humanoid import DEFAULT_SOLVER_OPTIONS, _shape_cfg, load_humanoid_spec
 
     spec = load_humanoid_spec()
     foot = int(spec.shapes.foot[0])
@@ -118,9 +118,8 @@ def box_push_drift(push_fractions, env_config, device: str = "cpu") -> list[dict
         builder = newton.ModelBuilder()
         floor = float(env_config.floor_height_m)
         body = builder.add_body(xform=wp.transform(wp.vec3(0.0, 0.0, floor + hz), wp.quat_identity()))
-        cfg = builder.default_shape_cfg.copy()
-        cfg.density, cfg.mu = float(spec.density[foot]), float(spec.friction[foot][0])
-        builder.add_shape_box(body, hx=hx, hy=hy, hz=hz, cfg=cfg)
+        # the humanoid's own shape settings (density, the three frictions, collision group) for this box
+        builder.add_shape_box(body, hx=hx, hy=hy, hz=hz, cfg=_shape_cfg(builder, spec.density[foot], spec.friction[foot]))
         builder.add_ground_plane(height=floor)
         model = builder.finalize(device=device)
         solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **env_config.solver_options})
