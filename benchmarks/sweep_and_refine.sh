@@ -12,6 +12,7 @@
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
 #   kl10ff --ppo.desired-kl 0.1 --env.velocity-feedforward
 #   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
+#   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
@@ -28,7 +29,8 @@ RESUME=${RESUME:-0}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
-                [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3")
+                [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
+                [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }

@@ -27,14 +27,15 @@ Observation of one world, D = B*39 + 1 float32 values, in this order (each block
 The first six blocks are the paper's state s_l; the last four (the simulated body state, as in PHC)
 let the policy see its own pose directly.
 
-Reward terms of one world after a step (unscaled; weights live in the config), columns of (N, 5):
+Reward terms of one world after a step (unscaled; weights live in the config), the first five columns of (N, K):
   0 rot     exp(-k_rot * mean_b angle(q_ref, q_sim)^2)           (angle in radians)
   1 pos     exp(-k_pos * mean_b,xyz (p_ref - p_sim)^2)           (metres)
   2 vel     exp(-k_vel * mean_b,xyz (v_ref - v_sim)^2)           (m/s)
   3 angvel  exp(-k_angvel * mean_b,xyz (w_ref - w_sim)^2)        (rad/s)
   4 energy  -sum_dof |tau * qdot| (W), tau = ke (q_target - q) + kd (qdot_target - qdot) of each hinge DoF
 This is the squared-error form of the Morph code and PHC; DESIGN.md's k defaults are
-k_pos 100, k_rot 10, k_vel 0.1, k_angvel 0.1.
+k_pos 100, k_rot 10, k_vel 0.1, k_angvel 0.1. Columns after the fifth belong to other kernels
+(``contact_slip``), launched before this one: a world with a non-finite or exploded state gets 0 in every column.
 """
 
 from __future__ import annotations
@@ -223,11 +224,8 @@ def imitation_reward_kernel(
         power += wp.abs(tau * qdi)
     m = err / fb
     if finite == 0 or not wp.isfinite(power):
-        terms[w, 0] = 0.0
-        terms[w, 1] = 0.0
-        terms[w, 2] = 0.0
-        terms[w, 3] = 0.0
-        terms[w, 4] = 0.0
+        for k in range(terms.shape[1]):
+            terms[w, k] = 0.0  # the columns other kernels wrote before this one too
         mpjpe[w] = max_mpjpe * 2.0
         terminated[w] = 1
     else:
@@ -278,11 +276,13 @@ def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body
         joints: (joint_q, joint_qd, joint_target_q, joint_target_qd) flat Newton arrays.
         layout: (coords_per_world, dofs_per_world, hinge_coord_start, hinge_dof_start).
         gains: (dof_ke, dof_kd, k_rot, k_pos, k_vel, k_angvel).
-        out: (terms (N, 5), mpjpe (N,), terminated (N,) int32, truncated (N,) int32).
+        out: (terms (N, K >= 5; columns 0-4 written here, all K zeroed for a failed world), mpjpe (N,),
+            terminated (N,) int32, truncated (N,) int32).
     """
     n = frame.shape[0]
     _check("body_q", body_q, (n * body_count,), wp.transform)
-    _check("terms", out[0], (n, len(REWARD_TERMS)), wp.float32)
+    if out[0].ndim != 2 or out[0].shape[0] != n or out[0].shape[1] < len(REWARD_TERMS) or out[0].dtype != wp.float32:
+        raise ValueError(f"terms: expected float32 (n, >= {len(REWARD_TERMS)}) with n = {n}, got {out[0].shape} {out[0].dtype}")
     dof_ke, dof_kd, k_rot, k_pos, k_vel, k_angvel = gains
     wp.launch(
         imitation_reward_kernel,

@@ -49,6 +49,7 @@ def test_contract_shapes_finite_and_in_range(env):
         assert torch.isfinite(env.terms).all()
         assert ((env.terms[:, :4] >= 0) & (env.terms[:, :4] <= 1)).all()
         assert (env.terms[:, 4] <= 0).all()
+        assert ((env.terms[:, 5] >= 0) & (env.terms[:, 5] <= 1)).all()
         assert done.dtype == torch.int32 and rew.shape == (4,)
 
 
@@ -75,14 +76,17 @@ def test_standing_reference_is_held_and_a_jump_terminates():
         mask[w] = 1
         e.reset_worlds(mask)
     assert e.world_clip.tolist() == [0, 1] and e.frame.tolist() == e.reference.clip_start.tolist()
-    worst, terminated_at = 0.0, None
+    worst, terminated_at, slip = 0.0, None, []
     for step in range(30):
         e.step(torch.zeros(2, 69))
         worst = max(worst, float(e.mpjpe[0]))
+        slip.append(float(e.terms[0, e.term_names.index("slip")]))
         if terminated_at is None and int(e.terminated[1]):
             terminated_at = step
     assert worst < 0.05, f"standing MPJPE reached {worst * 1000:.1f} mm"
     assert terminated_at is not None and terminated_at <= 10
+    # the standing feet touch the floor (a term below 1) and hardly slide: under 2 cm/s after the start settles
+    assert max(slip) < 1.0 and min(slip[3:]) > np.exp(-5.0 * 0.02), slip
 
 
 def test_the_raised_floor_makes_a_resting_body_touch_z_0():

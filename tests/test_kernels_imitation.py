@@ -154,6 +154,22 @@ def test_reward_terminates_exploded_worlds_like_numpy(data):
     assert (term[others] == 0).all(), "max_mpjpe 10 m: no other world terminates"
 
 
+def test_reward_zeroes_every_column_of_an_exploded_world(data):
+    """Columns past the fifth (other kernels' terms, written before this one) are kept, except in failed worlds."""
+    a = _wp(data)
+    body_qd = data["body_qd"].copy().reshape(N, B, 6)
+    body_qd[2, 3, :3] = [80.0, 0.0, 0.0]
+    a["body_qd"] = wp.array(body_qd.reshape(N * B, 6), dtype=wp.spatial_vector)
+    terms = wp.full((N, 6), 7.0, dtype=wp.float32)
+    out = (terms, wp.zeros(N, dtype=wp.float32), wp.zeros(N, dtype=wp.int32), wp.zeros(N, dtype=wp.int32))
+    K.launch_reward(a["body_q"], a["body_qd"], a["body_com"], tuple(wp.array(j) for j in data["joints"]), a["ref"], a["frame"],
+                    a["clip_last"], B, (CPW, DPW, HC, HD), (wp.array(data["ke"]), wp.array(data["kd"]), 0.3, 100.0, 0.1, 0.1), 10.0,
+                    out, max_speed=50.0)
+    t = terms.numpy()
+    assert (t[2] == 0).all()
+    assert (np.delete(t, 2, 0)[:, 5] == 7.0).all()
+
+
 def test_reward_terminates_on_the_worst_body_like_numpy(data):
     """With ``max_body_error`` a world is terminated when any one body is farther than it from its reference,
     although its mean error (MPJPE) is under ``max_mpjpe``; terms and MPJPE are unchanged."""

@@ -681,9 +681,9 @@ def rollout_trace(result: RefineResult):
     last simulated frame) hold their last frame. Rewards and MPJPE at frame k are those of the step
     that produced it (zero at frame 0). Needs ``refine_motions(record=True)``.
     """
-    from morph_warp.kernels.imitation import REWARD_TERMS
     from morph_warp.motion.skeleton import smpl_skeleton
     from morph_warp.pipeline.recording import RolloutTrace
+    from morph_warp.sim.env import ImitationEnv
 
     sims = result.simulated
     if any(s.terms is None for s in sims):
@@ -693,7 +693,7 @@ def rollout_trace(result: RefineResult):
         reference_pos=np.stack([_held(s.reference_pos, t) for s in sims], 1).astype(np.float32),
         simulated_body_q=np.stack([_held(s.body_q, t) for s in sims], 1).astype(np.float32),
         rewards=np.stack([_held(s.terms, t) for s in sims], 1).astype(np.float32),
-        reward_names=tuple(REWARD_TERMS) + ("total",),
+        reward_names=tuple(ImitationEnv.term_names) + ("total",),
         mpjpe_mm=1000.0 * np.stack([_held(s.mpjpe_m, t) for s in sims], 1).astype(np.float32),
         world_ids=tuple(range(len(sims))),
         parents=np.asarray(smpl_skeleton().parents),

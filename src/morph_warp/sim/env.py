@@ -18,8 +18,9 @@ import numpy as np
 import warp as wp
 
 import newton
-from morph_warp.kernels import env_ops, imitation, sampling
-from morph_warp.sim.humanoid import build_humanoid_worlds
+from morph_warp.kernels import contact_slip, env_ops, imitation, sampling
+from morph_warp.kernels.shape_height import warp_shapes
+from morph_warp.sim.humanoid import build_humanoid_worlds, load_humanoid_spec
 from morph_warp.sim.reference import ReferenceClips, ground_offsets, shifted_vertically
 
 
@@ -70,6 +71,13 @@ class EnvConfig:
     """weight of the angular velocity term"""
     w_energy: float = 0.0005
     """weight of the energy term (-sum |tau * qdot|, watts)"""
+    w_slip: float = 0.0
+    """weight of the contact-slip term exp(-k_slip * mean horizontal speed of the foot points touching the floor)
+    (``kernels/contact_slip.py``). Trained policies slide their standing feet at 0.15 m/s (median, walks), where zero
+    actions slide 0.01 m/s and a foot box on the same floor holds (benchmarks/RESULTS.md "The trained feet slide");
+    the imitation terms hardly see it. 0: computed and shown, not rewarded (every policy trained before 2026-12-21)"""
+    k_slip: float = 5.0
+    """sharpness of the contact-slip term, s/m: a 0.15 m/s slide scores exp(-0.75) = 0.47, 0.02 m/s scores 0.9"""
     energy_clip_w: float = 200.0
     """the energy term counts at most this much power (W) per step, so it costs at most w_energy * 200 = 0.1, a tenth
     of a perfect imitation step. Unclipped, falling worlds reached 1e6 W (weighted -500) in an H100 run; clipped at
@@ -139,7 +147,7 @@ class EnvConfig:
 
     @property
     def term_weights(self) -> np.ndarray:
-        return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy], np.float32)
+        return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy, self.w_slip], np.float32)
 
 
 SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False, "velocity_feedforward": False}
@@ -227,14 +235,14 @@ class ImitationEnv:
     Attributes (torch views of device memory, N = world_count, H = 69 hinges):
         obs (N, D) float32 observation (layout: ``morph_warp.kernels.imitation``);
         actions (N, H) float32, written by the caller before ``step``;
-        reward (N,) weighted sum of the terms; terms (N, 5) unweighted (rot, pos, vel, angvel, energy);
+        reward (N,) weighted sum of the terms; terms (N, 6) unweighted (rot, pos, vel, angvel, energy, slip);
         mpjpe (N,) metres; terminated, truncated, done (N,) int32 of the last step;
         episode_return (N,), episode_length (N,) int32 of each world's current episode (for a world
             done in the last step: of the episode that just ended);
         world_clip (N,) int32 clip index of each world; weights (C,) hard-negative weights.
     """
 
-    term_names = imitation.REWARD_TERMS
+    term_names = imitation.REWARD_TERMS + (contact_slip.TERM,)
 
     def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None):
         self.config = cfg = config or EnvConfig()
@@ -284,13 +292,14 @@ class ImitationEnv:
         self._lower = arr(lay.hinge_lower, wp.float32)
         self._upper = arr(lay.hinge_upper, wp.float32)
         self._term_weights = arr(cfg.term_weights, wp.float32)
+        self._shapes = warp_shapes(load_humanoid_spec().shapes, device=d)  # the bundled humanoid the worlds are built from
         self._seed = arr(np.array([cfg.seed * 7919 + 1], np.int32), wp.int32)
         model = self.worlds.model
         self._root_com = arr(model.body_com.numpy().reshape(n, b, 3)[:, 0], wp.vec3)
 
         self._actions = wp.zeros((n, self.hinge_count), dtype=wp.float32, device=d)
         self._obs = wp.zeros((n, imitation.observation_size(b)), dtype=wp.float32, device=d)
-        self._terms = wp.zeros((n, len(imitation.REWARD_TERMS)), dtype=wp.float32, device=d)
+        self._terms = wp.zeros((n, len(self.term_names)), dtype=wp.float32, device=d)
         self._reward = wp.zeros(n, dtype=wp.float32, device=d)
         self._mpjpe = wp.zeros(n, dtype=wp.float32, device=d)
         self._terminated = wp.zeros(n, dtype=wp.int32, device=d)
@@ -399,6 +408,8 @@ class ImitationEnv:
                   outputs=[self._overflow_bits, self._overflow_steps], device=d)
         wp.launch(env_ops.advance_frame_kernel, dim=n, inputs=[self._clip_last], outputs=[self._frame], device=d)
         s = w.state_0
+        contact_slip.launch_contact_slip(s.body_q, s.body_qd, w.model.body_com, self.body_count, self._shapes, cfg.floor_height_m,
+                                         cfg.k_slip, self._terms, self.term_names.index(contact_slip.TERM), device=d)
         imitation.launch_reward(
             s.body_q, s.body_qd, w.model.body_com, (s.joint_q, s.joint_qd, w.control.joint_target_q, w.control.joint_target_qd), self.ref,
             self._frame, self._clip_last, self.body_count,
