@@ -13,7 +13,9 @@ A standing box's *slip* is the horizontal displacement of the centroid of its st
 *twist* the turn of those corners about their centroid (degrees per frame). Static friction gives
 0 for both; the refine metric Skate (``metrics.physical``) counts every foot point within 5 mm of the floor, swing
 feet brushing it included, so it cannot tell a dragged foot from a sliding one. As a control, a lone box of the
-foot's size is pushed along the same floor with the same solver (:func:`box_push_drift`). Writes
+foot's size is pushed along the same floor with the same solver (:func:`box_push_drift`). Each clip also reports
+the mean of the env's contact-slip reward term over its steps (``kernels/contact_slip.py``: exp(-5 x the mean
+horizontal speed of the touching foot points); 1 means no slip). Writes
 ``benchmarks/results/<--name>.json`` and prints a table.
 """
 
@@ -159,6 +161,7 @@ def main() -> int:
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.refine import simulate
     from morph_warp.pipeline.train import load_motions
+    from morph_warp.sim.env import ImitationEnv
     from morph_warp.sim.reference import build_reference
 
     wp.config.log_level = wp.LOG_WARNING
@@ -172,7 +175,8 @@ def main() -> int:
         motions = [m.frames(int(k * 0.8 * m.frame_count / args.starts), m.frame_count).copy(name=f"{m.name}@{k}")
                    for m in motions for k in range(args.starts)]
     reference = build_reference(motions, policy.env_config.control_hz)
-    sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0)
+    sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0, record=True)
+    slip_term = ImitationEnv.term_names.index("slip")
     shapes = smpl_body_shapes()
     floor = float(policy.env_config.floor_height_m)
 
@@ -185,16 +189,18 @@ def main() -> int:
         s = summary(slip, twist)
         s["touching"] = touching_count(corners, floor)
         s["survived"] = sim.body_q.shape[0] / sim.reference_pos.shape[0]
+        s["slip_term_mean"] = float(sim.terms[1:, slip_term].mean()) if sim.terms.shape[0] > 1 else None
         clips[name] = s
         rows.append([name, f"{s['survived']:.2f}", s["touching"], s["standing"], _fmt(s["slip_median_mm"]), _fmt(s["slip_mean_mm"]),
-                     _fmt(s["slip_p90_mm"]), _fmt(s["twist_median_deg"])])
+                     _fmt(s["slip_p90_mm"]), _fmt(s["twist_median_deg"]), _fmt(s["slip_term_mean"])])
     total = summary(np.concatenate(all_slip), np.concatenate(all_twist))
     total["touching"] = sum(c["touching"] for c in clips.values())
+    total["slip_term_mean"] = float(np.mean([c["slip_term_mean"] for c in clips.values() if c["slip_term_mean"] is not None]))
     rows.append(["all", f"{np.mean([c['survived'] for c in clips.values()]):.2f}", total["touching"], total["standing"],
                  _fmt(total["slip_median_mm"]), _fmt(total["slip_mean_mm"]), _fmt(total["slip_p90_mm"]),
-                 _fmt(total["twist_median_deg"])])
+                 _fmt(total["twist_median_deg"]), _fmt(total["slip_term_mean"])])
     _report.print_table(["clip", "survived", "touching box-frames", "standing (>= 3 corners)", "slip median mm/frame", "slip mean", "slip p90",
-                         "twist median deg/frame"], rows)
+                         "twist median deg/frame", "slip term (mean)"], rows)
     control = box_push_drift((0.2, 0.5, 0.9), policy.env_config, args.device)
     print("control, a foot box on the floor pushed sideways: " + ", ".join(f"{c['push_mg']} mg -> {c['drift_mm_s']:.1f} mm/s" for c in control))
     payload = {"benchmark": "foot_slip", **_report.environment(args.device),

@@ -73,8 +73,8 @@ class SimulatedClip:
             frames before the failing step.
         failed: the env terminated the world before the clip's end.
         reference_pos: (L, 24, 3) float32 reference body origins at the policy rate (L = clip length).
-        terms: optional (F, 6) float32 reward terms (env's unweighted rot, pos, vel, angvel, energy, then
-            the weighted total) of the step that produced each frame (zeros at frame 0).
+        terms: optional (F, K + 1) float32 reward terms (the env's K unweighted ``term_names``: rot, pos, vel,
+            angvel, energy, slip; then the weighted total) of the step that produced each frame (zeros at frame 0).
         mpjpe_m: optional (F,) float32 env MPJPE (metres) of each frame (0 at frame 0).
     """
 
