@@ -97,3 +97,35 @@ def add_rollout_arguments(ap) -> None:
     ap.add_argument("--motions", nargs="+", required=True, help="motion files or directories")
     ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
     ap.add_argument("--batch", type=int, default=64, help="parallel worlds (default 64)")
+
+
+def simulate_from_args(args, wrap_policy=None, expand_motions=None, record: bool = False):
+    """Simulate the clips of ``--motions`` from frame 0 with the policy of ``--checkpoint`` (the flags of
+    :func:`add_rollout_arguments`), as refine does.
+
+    Args:
+        wrap_policy: optional ``fn(policy) -> policy`` applied to the loaded policy (e.g. zero actions).
+        expand_motions: optional ``fn(motions) -> motions`` applied to the loaded clips (e.g. later starts).
+        record: keep every step's reward terms (``SimulatedClip.terms``).
+
+    Returns:
+        (policy, reference ``ReferenceClips``, list of ``SimulatedClip`` in clip order).
+    """
+    import warp as wp
+
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import simulate
+    from morph_warp.pipeline.train import load_motions
+    from morph_warp.sim.reference import build_reference
+
+    wp.config.log_level = wp.LOG_WARNING
+    policy = load_policy(args.checkpoint, device=args.device)
+    if wrap_policy is not None:
+        policy = wrap_policy(policy)
+    motions = load_motions([str(p) for p in expand_inputs(args.motions)], max_tilt_deg=policy.max_tilt_deg)
+    if expand_motions is not None:
+        motions = expand_motions(motions)
+    reference = build_reference(motions, policy.env_config.control_hz)
+    sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0, record=record)
+    return policy, reference, sims

@@ -104,22 +104,11 @@ def main() -> int:
     ap.add_argument("--name", default="error_breakdown", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args()
 
-    import warp as wp
-
-    from morph_warp.cli.common import expand_inputs
     from morph_warp.motion.skeleton import smpl_skeleton
-    from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline.refine import simulate
-    from morph_warp.pipeline.train import load_motions
-    from morph_warp.sim.reference import build_reference
 
-    wp.config.log_level = wp.LOG_WARNING
-    policy = load_policy(args.checkpoint, device=args.device)
-    motions = load_motions([str(p) for p in expand_inputs(args.motions)], max_tilt_deg=policy.max_tilt_deg)
-    reference = build_reference(motions, policy.env_config.control_hz)
+    policy, reference, sims = _report.simulate_from_args(args)
     names = list(smpl_skeleton().names)
     left, right = names.index("left_hip"), names.index("right_hip")
-    sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0)
 
     rows, clips, per_body = [], {}, []
     keys = ("global", "pelvis_xy", "pelvis_z", "pelvis_along", "root_relative", "posture", "first_quarter", "last_quarter")

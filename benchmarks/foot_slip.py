@@ -154,28 +154,18 @@ def main() -> int:
     ap.add_argument("--name", default="foot_slip", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args()
 
-    import warp as wp
-
-    from morph_warp.cli.common import expand_inputs
     from morph_warp.motion.body_shapes import smpl_body_shapes
-    from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline.refine import simulate
-    from morph_warp.pipeline.train import load_motions
     from morph_warp.sim.env import ImitationEnv
-    from morph_warp.sim.reference import build_reference
 
-    wp.config.log_level = wp.LOG_WARNING
-    policy = load_policy(args.checkpoint, device=args.device)
+    def later_starts(motions):
+        return [m.frames(int(k * 0.8 * m.frame_count / args.starts), m.frame_count).copy(name=f"{m.name}@{k}")
+                for m in motions for k in range(args.starts)]
+
+    zero = None
     if args.zero_actions:
-        from survival import zero_action_policy
-
-        policy = zero_action_policy(policy)
-    motions = load_motions([str(p) for p in expand_inputs(args.motions)], max_tilt_deg=policy.max_tilt_deg)
-    if args.starts > 1:
-        motions = [m.frames(int(k * 0.8 * m.frame_count / args.starts), m.frame_count).copy(name=f"{m.name}@{k}")
-                   for m in motions for k in range(args.starts)]
-    reference = build_reference(motions, policy.env_config.control_hz)
-    sims, _ = simulate(reference, policy, device=args.device, batch=args.batch, seed=0, record=True)
+        from survival import zero_action_policy as zero
+    policy, reference, sims = _report.simulate_from_args(args, wrap_policy=zero, expand_motions=later_starts if args.starts > 1 else None,
+                                                         record=True)
     slip_term = ImitationEnv.term_names.index("slip")
     shapes = smpl_body_shapes()
     floor = float(policy.env_config.floor_height_m)

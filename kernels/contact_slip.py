@@ -20,6 +20,7 @@ import numpy as np
 import warp as wp
 
 from morph_warp.kernels.shape_height import WarpShapes, posed_shape_lowest_point
+from morph_warp.motion import quat
 from morph_warp.motion.body_shapes import BodyShapes
 from morph_warp.motion.surface import LOWEST_POINT_BAND_M, shape_lowest_points
 
@@ -96,8 +97,6 @@ def contact_slip_numpy(body_q, body_qd, body_com, body_count: int, shapes: BodyS
                        eps: float = CONTACT_EPS_M, band: float = LOWEST_POINT_BAND_M):
     """numpy twin of ``contact_slip_kernel`` -> (N,) slip term; arrays flat as the kernel reads them
     (body_q (N*B, 7), body_qd (N*B, 6), body_com (N*B, 3))."""
-    from morph_warp.motion import quat
-
     B = body_count
     X = np.asarray(body_q, np.float64).reshape(-1, B, 7)
     qd = np.asarray(body_qd, np.float64).reshape(-1, B, 6)
