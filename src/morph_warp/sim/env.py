@@ -75,7 +75,8 @@ class EnvConfig:
     """weight of the contact-slip term exp(-k_slip * mean horizontal speed of the foot points touching the floor)
     (``kernels/contact_slip.py``). Trained policies slide their standing feet at 0.15 m/s (median, walks), where zero
     actions slide 0.01 m/s and a foot box on the same floor holds (benchmarks/RESULTS.md "The trained feet slide");
-    the imitation terms hardly see it. 0: computed and shown, not rewarded (every policy trained before 2026-12-21)"""
+    the imitation terms hardly see it. On one walk (CPU, one seed each) 0.2 left that slip as it was and 0.5 cut it by
+    14% ("A contact-slip reward term"). 0: computed and shown, not rewarded (every policy trained before 2026-12-21)"""
     k_slip: float = 5.0
     """sharpness of the contact-slip term, s/m: a 0.15 m/s slide scores exp(-0.75) = 0.47, 0.02 m/s scores 0.9"""
     energy_clip_w: float = 200.0
