@@ -20,7 +20,8 @@ import warp as wp
 import newton
 from morph_warp.kernels import contact_slip, env_ops, imitation, sampling
 from morph_warp.kernels.shape_height import warp_shapes
-from morph_warp.sim.humanoid import build_humanoid_worlds, load_humanoid_spec
+from morph_warp.motion.body_shapes import smpl_body_shapes
+from morph_warp.sim.humanoid import build_humanoid_worlds
 from morph_warp.sim.reference import ReferenceClips, ground_offsets, shifted_vertically
 
 
@@ -183,7 +184,6 @@ def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: i
     is the humanoid's forward kinematics of ``joint_q[f]`` (e.g. the reset state, whose hinges are clipped into their
     limits); the other frames keep the reference's bodies, which are that same pose."""
     from morph_warp.kernels.shape_height import shape_height
-    from morph_warp.motion.body_shapes import smpl_body_shapes
 
     shapes = smpl_body_shapes()
     frames = np.arange(reference.frame_count) if frames is None else np.asarray(frames)
@@ -293,7 +293,8 @@ class ImitationEnv:
         self._lower = arr(lay.hinge_lower, wp.float32)
         self._upper = arr(lay.hinge_upper, wp.float32)
         self._term_weights = arr(cfg.term_weights, wp.float32)
-        self._shapes = warp_shapes(load_humanoid_spec().shapes, device=d)  # the bundled humanoid the worlds are built from
+        # the shape table the bundled humanoid was generated from, as lowest_heights reads it (no second MJCF parse)
+        self._shapes = warp_shapes(smpl_body_shapes(), device=d)
         self._seed = arr(np.array([cfg.seed * 7919 + 1], np.int32), wp.int32)
         model = self.worlds.model
         self._root_com = arr(model.body_com.numpy().reshape(n, b, 3)[:, 0], wp.vec3)
