@@ -13,6 +13,7 @@
 #   kl10ff --ppo.desired-kl 0.1 --env.velocity-feedforward
 #   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
+#   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
@@ -30,7 +31,8 @@ RESUME=${RESUME:-0}
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
                 [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
-                [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2")
+                [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
+                [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }

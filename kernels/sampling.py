@@ -11,7 +11,9 @@ old per-iteration rescale, the mean at 0.71 of the largest, so about 4 clips wer
 The floor keeps mastered clips in the draw.
 
 Worlds that need a reset draw a clip with probability weight / sum(weights) (inverse CDF on the
-inclusive prefix sum) and a start frame uniformly in [0, length - 2], so at least one transition remains.
+inclusive prefix sum) and a start frame uniformly in [0, length - 2], so at least one transition remains;
+with a first-frame share s, a draw starts at the clip's first frame with probability s instead (refine and
+training's evaluation simulate every clip from there). s = 1: every draw (no random start).
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ def sample_clips_kernel(
     clip_start: wp.array[wp.int32],
     clip_length: wp.array[wp.int32],
     seed: wp.array[wp.int32],
-    random_start: int,
+    first_share: float,
     # outputs
     world_clip: wp.array[wp.int32],
     frame: wp.array[wp.int32],
@@ -94,8 +96,12 @@ def sample_clips_kernel(
     u = wp.randf(state) * cdf[cdf.shape[0] - 1]
     c = search_cdf(cdf, u)
     offset = int(0)
-    if random_start != 0:
+    if first_share < 1.0:
         offset = wp.min(int(wp.randf(state) * float(clip_length[c] - 1)), clip_length[c] - 2)
+        # the third uniform is drawn only for 0 < share < 1, so share 0 keeps the draws of runs before the share
+        if first_share > 0.0:
+            if wp.randf(state) < first_share:
+                offset = 0
     world_clip[w] = c
     frame[w] = clip_start[c] + offset
     clip_last[w] = clip_start[c] + clip_length[c] - 1
@@ -121,9 +127,15 @@ def update_weights(clip_ended, clip_failed, weights, smoothing: float = SMOOTHIN
               outputs=[clip_ended, clip_failed, weights], device=device)
 
 
-def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, frame, clip_last, random_start=True, device=None):
-    """Draw a clip and start frame for every world with ``need[w] != 0`` (see the module docstring)."""
+def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, frame, clip_last, random_start=True,
+                 first_frame_share: float = 0.0, device=None):
+    """Draw a clip and start frame for every world with ``need[w] != 0`` (see the module docstring).
+
+    ``random_start`` False starts every draw at its clip's first frame; otherwise ``first_frame_share`` in [0, 1] of
+    the draws do."""
     n = need.shape[0]
+    if not 0.0 <= first_frame_share <= 1.0:
+        raise ValueError(f"first_frame_share must be in [0, 1], got {first_frame_share}")
     for name, arr in (("world_clip", world_clip), ("frame", frame), ("clip_last", clip_last)):
         if arr.shape != (n,):
             raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
@@ -133,7 +145,7 @@ def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, 
     wp.launch(
         sample_clips_kernel,
         dim=n,
-        inputs=[need, cdf, clip_start, clip_length, seed, int(bool(random_start))],
+        inputs=[need, cdf, clip_start, clip_length, seed, float(first_frame_share) if random_start else 1.0],
         outputs=[world_clip, frame, clip_last],
         device=device,
     )
@@ -155,10 +167,15 @@ def update_weights_numpy(ended, failed, weights, smoothing: float = SMOOTHING, f
     return np.where(ended > 0, moved, weights).astype(np.float32)
 
 
-def sample_clips_numpy(u_clip, u_frame, weights, clip_start, clip_length):
-    """The draw for given uniform numbers (u_clip, u_frame) in [0, 1) -> (clip, frame, clip_last)."""
+def sample_clips_numpy(u_clip, u_frame, weights, clip_start, clip_length, u_first=None, first_share: float = 0.0):
+    """The draw for given uniform numbers (u_clip, u_frame, u_first) in [0, 1) -> (clip, frame, clip_last);
+    ``u_first`` is read only for 0 < ``first_share`` < 1, as the kernel draws it."""
     cdf = np.cumsum(weights.astype(np.float64))
     c = np.searchsorted(cdf, u_clip * cdf[-1], side="right")
     c = np.minimum(c, len(weights) - 1)
     offset = np.minimum((u_frame * (clip_length[c] - 1)).astype(np.int64), clip_length[c] - 2)
+    if first_share >= 1.0:
+        offset = np.zeros_like(offset)
+    elif first_share > 0.0:
+        offset = np.where(np.asarray(u_first) < first_share, 0, offset)
     return c, clip_start[c] + offset, clip_start[c] + clip_length[c] - 1

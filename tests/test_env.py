@@ -65,6 +65,23 @@ def test_masked_reset_touches_only_those_worlds(env):
     np.testing.assert_allclose(q_after[1], ref_q, atol=1e-6)
 
 
+def test_first_frame_share_starts_episodes_at_their_clip_start(env):
+    starts = env.reference.clip_start
+    everyone = np.ones(4, np.int32)
+    drawn = []
+    for _ in range(4):  # the fixture's share 0: uniform starts
+        env.reset_worlds(everyone)
+        drawn.append(env.frame.numpy() - starts[env.world_clip.numpy()])
+    assert np.any(np.concatenate(drawn) > 0)
+    env.config.first_frame_share = 1.0
+    try:
+        for _ in range(3):
+            env.reset_worlds(everyone)
+            np.testing.assert_array_equal(env.frame.numpy(), starts[env.world_clip.numpy()])
+    finally:
+        env.config.first_frame_share = 0.0
+
+
 def test_standing_reference_is_held_and_a_jump_terminates():
     clips = [standing_clip(), standing_clip(jump_at=10)]
     e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=2, random_start=False, hard_negative=False), device="cpu")

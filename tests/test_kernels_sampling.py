@@ -31,20 +31,28 @@ def _search_kernel(cdf: wp.array[float], u: wp.array[float], out: wp.array[wp.in
 
 
 @wp.kernel
-def _uniforms_kernel(seed: wp.array[wp.int32], u_clip: wp.array[float], u_frame: wp.array[float]):
-    """The two uniforms ``sample_clips_kernel`` draws for world w, in its order (same seed and sequence)."""
+def _uniforms_kernel(seed: wp.array[wp.int32], u_clip: wp.array[float], u_frame: wp.array[float], u_first: wp.array[float]):
+    """The uniforms ``sample_clips_kernel`` may draw for world w, in its order (same seed and sequence)."""
     w = wp.tid()
     state = wp.rand_init(seed[0], w)
     u_clip[w] = wp.randf(state)
     u_frame[w] = wp.randf(state)
+    u_first[w] = wp.randf(state)
 
 
-def _sample(need, seed, random_start, weights=WEIGHTS, sentinel=-5):
+def _uniforms(n, seed):
+    """(u_clip, u_frame, u_first) (n,) float64 replayed from the kernel's random sequence."""
+    u = [wp.zeros(n, dtype=wp.float32, device=DEV) for _ in range(3)]
+    wp.launch(_uniforms_kernel, dim=n, inputs=[_i32([seed]), *u], device=DEV)
+    return [a.numpy().astype(np.float64) for a in u]
+
+
+def _sample(need, seed, random_start, weights=WEIGHTS, sentinel=-5, first_frame_share=0.0):
     n = len(need)
     out = [wp.full(n, sentinel, dtype=wp.int32, device=DEV) for _ in range(3)]
     cdf = wp.zeros(len(weights), dtype=wp.float32, device=DEV)
     K.sample_clips(_i32(need), _f32(weights), cdf, _i32(STARTS), _i32(LENGTHS), _i32([seed]), *out,
-                   random_start=random_start, device=DEV)
+                   random_start=random_start, first_frame_share=first_frame_share, device=DEV)
     return cdf.numpy(), *(a.numpy() for a in out)
 
 
@@ -141,10 +149,8 @@ def test_sample_clips_matches_numpy_with_replayed_uniforms():
     need = np.ones(n, np.int32)
     cdf, clip, frame, last = _sample(need, seed, random_start=True)
     np.testing.assert_allclose(cdf, np.cumsum(WEIGHTS))
-    u_clip, u_frame = (wp.zeros(n, dtype=wp.float32, device=DEV) for _ in range(2))
-    wp.launch(_uniforms_kernel, dim=n, inputs=[_i32([seed]), u_clip, u_frame], device=DEV)
-    e_clip, e_frame, e_last = K.sample_clips_numpy(u_clip.numpy().astype(np.float64), u_frame.numpy().astype(np.float64),
-                                                   WEIGHTS, STARTS, LENGTHS)
+    u_clip, u_frame, _ = _uniforms(n, seed)
+    e_clip, e_frame, e_last = K.sample_clips_numpy(u_clip, u_frame, WEIGHTS, STARTS, LENGTHS)
     np.testing.assert_array_equal(clip, e_clip)
     np.testing.assert_array_equal(frame, e_frame)
     np.testing.assert_array_equal(last, e_last)
@@ -200,3 +206,36 @@ def test_sample_clips_frequencies_follow_weights():
         assert len(counts) == LENGTHS[c] - 1, f"clip {c}: offset beyond length - 2"
         expect = len(offs) / (LENGTHS[c] - 1)
         assert np.all(np.abs(counts - expect) < 5 * np.sqrt(expect) + 1), f"clip {c}: offsets {counts}"
+
+
+@pytest.mark.parametrize("share", [0.3, 1.0])
+def test_first_frame_share_matches_numpy_with_replayed_uniforms(share):
+    n, seed = 400, 31
+    _, clip, frame, last = _sample(np.ones(n, np.int32), seed, random_start=True, first_frame_share=share)
+    e_clip, e_frame, e_last = K.sample_clips_numpy(*_uniforms(n, seed)[:2], WEIGHTS, STARTS, LENGTHS,
+                                                   u_first=_uniforms(n, seed)[2], first_share=share)
+    np.testing.assert_array_equal(clip, e_clip)
+    np.testing.assert_array_equal(frame, e_frame)
+    np.testing.assert_array_equal(last, e_last)
+    # share 0 draws exactly what a run before the share drew (the third uniform is not taken)
+    base = _sample(np.ones(n, np.int32), seed, random_start=True)
+    zero = _sample(np.ones(n, np.int32), seed, random_start=True, first_frame_share=0.0)
+    np.testing.assert_array_equal(base[2], zero[2])
+    if share == 1.0:  # every draw at its clip's start, as without random starts, with the same clips
+        np.testing.assert_array_equal(frame, STARTS[clip])
+        np.testing.assert_array_equal(clip, _sample(np.ones(n, np.int32), seed, random_start=False)[1])
+
+
+def test_first_frame_share_frequency_and_bounds():
+    n, share = 20000, 0.25
+    _, clip, frame, _ = _sample(np.ones(n, np.int32), 4242, random_start=True, first_frame_share=share)
+    first = frame == STARTS[clip]
+    # a uniform draw also lands on offset 0 with probability 1 / (length - 1)
+    expect = np.mean(share + (1.0 - share) / (LENGTHS[clip] - 1))
+    assert abs(first.mean() - expect) < 0.015, (first.mean(), expect)  # binomial sd 0.003
+    long_clip = clip == 5  # 13 frames: the other offsets stay uniform
+    offs = frame[long_clip & ~first] - STARTS[5]
+    assert offs.min() >= 1 and offs.max() == LENGTHS[5] - 2
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="first_frame_share"):
+            _sample(np.ones(4, np.int32), 1, random_start=True, first_frame_share=bad)

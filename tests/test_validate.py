@@ -66,6 +66,10 @@ ENV_CASES = [
     ("hard_negative", 1, "--env.hard-negative", "must be true or false, got 1"),
     ("seed", -3, "--env.seed", "must be >= 0, got -3"),
     ("solver_options", [1], "--env.solver-options", "must be a mapping of SolverMuJoCo keyword names to values, got [1]"),
+    ("w_slip", -0.2, "--env.w-slip", "must be >= 0, got -0.2"),
+    ("k_slip", float("nan"), "--env.k-slip", "must be finite, got nan"),
+    ("velocity_feedforward", "no", "--env.velocity-feedforward", "must be true or false, got 'no'"),
+    ("first_frame_share", 1.2, "--env.first-frame-share", "must be <= 1, got 1.2"),
 ]
 
 PPO_CASES = [
@@ -100,6 +104,21 @@ VAE_CASES = [
 def test_a_bad_field_is_named_with_its_flag(base, field, value, flag, problem):
     err = _error(_with(base(), **{field: value}))
     assert (err.path, err.problem) == (flag, problem)
+
+
+TRAIN_FIELDS_CHECKED_ELSEWHERE = ("motions", "out", "device", "init", "rerun", "format", "env", "ppo", "vae")
+"""paths, names and the parts: the command line and the loaders check these"""
+
+
+@pytest.mark.parametrize("base", [EnvConfig, PPOConfig, VAEConfig, TrainConfig])
+def test_every_field_is_checked(base):
+    """A value of no valid type in any field is refused and named: a new field without a check fails here."""
+    cfg = base(motions=("a.npy",), out="o") if base is TrainConfig else base()
+    prefix = {EnvConfig: "env.", PPOConfig: "ppo.", VAEConfig: "vae.", TrainConfig: ""}[base]
+    fields = [f.name for f in dataclasses.fields(base) if not (base is TrainConfig and f.name in TRAIN_FIELDS_CHECKED_ELSEWHERE)]
+    for name in fields:
+        err = _error(_with(cfg, **{name: object()}))
+        assert err.path == "--" + prefix + name.replace("_", "-"), name
 
 
 @pytest.mark.parametrize("part, field, value, flag", [

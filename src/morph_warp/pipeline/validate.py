@@ -112,7 +112,8 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.number("reset_max_hinge_rate", 0, low_open=True)
     for name in ("k_rot", "k_pos", "k_vel", "k_angvel"):
         c.number(name, 0)
-    for name in ("w_rot", "w_pos", "w_vel", "w_angvel", "w_energy"):
+    c.number("k_slip", 0)
+    for name in ("w_rot", "w_pos", "w_vel", "w_angvel", "w_energy", "w_slip"):
         c.number(name, 0)
     c.number("energy_clip_w", 0, low_open=True)
     c.integer("energy_grace_steps", 0)
@@ -121,8 +122,9 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
         c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")
     c.choice("gains", tuple(sorted(PD_GAIN_TABLES)))
-    for name in ("hard_negative", "ground_resets", "ground_reference", "random_start", "auto_reset"):
+    for name in ("velocity_feedforward", "hard_negative", "ground_resets", "ground_reference", "random_start", "auto_reset"):
         c.boolean(name)
+    c.number("first_frame_share", 0, 1)
     c.integer("seed", 0)
     options = c.value("solver_options")
     if not isinstance(options, dict) or not all(isinstance(k, str) for k in options):
@@ -165,6 +167,7 @@ def validate_train_config(cfg) -> None:
     c.integer("iterations", 0, optional=True)
     c.number("minutes", 0, low_open=True, optional=True)
     c.boolean("resume")
+    c.boolean("tf32")
     c.integer("seed", 0)
     c.integer("eval_every", 0)
     c.integer("init_critic_iterations", 0)

@@ -125,6 +125,13 @@ class EnvConfig:
     flight is shorter); 0 never lowers"""
     random_start: bool = True
     """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
+    first_frame_share: float = 0.0
+    """with ``random_start``, the share of episodes that start at their clip's first frame instead of a uniformly drawn
+    one (``kernels/sampling.py``). Refine, and training's evaluation, simulate every clip from its first frame, while
+    uniform starts begin in a clip's first second in only 1 of (clip length in seconds) episodes: trained on one
+    10-second walk (CPU, benchmarks/RESULTS.md), the policy got through 17-37% of it from frame 0 for 290 iterations
+    before it held the whole walk. Not yet tried in a training run; 0: uniform starts only (every policy trained
+    before 2026-12-21)"""
     auto_reset: bool = True
     """reset done worlds inside ``step`` (training); False leaves them running (evaluation, refinement)"""
     seed: int = 0
@@ -368,7 +375,8 @@ class ImitationEnv:
         lay = self.layout
         if sample:
             sampling.sample_clips(need, self._weights, self._cdf, self.clip_start, self.clip_length, self._seed,
-                                  self._world_clip, self._frame, self._clip_last, self.config.random_start, device=d)
+                                  self._world_clip, self._frame, self._clip_last, self.config.random_start,
+                                  self.config.first_frame_share, device=d)
         wp.launch(env_ops.reset_worlds_kernel, dim=self.world_count,
                   inputs=[need, self._frame, self.ref_q, self.ref_qd, self.ref_lift, self._root_com, lay.joint_coord_count, lay.joint_dof_count],
                   outputs=[w.state_0.joint_q, w.state_0.joint_qd, w.control.joint_target_q, self._world_mask,
