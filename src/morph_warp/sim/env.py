@@ -130,8 +130,9 @@ class EnvConfig:
     one (``kernels/sampling.py``). Refine, and training's evaluation, simulate every clip from its first frame, while
     uniform starts begin in a clip's first second in only 1 of (clip length in seconds) episodes: trained on one
     10-second walk (CPU, benchmarks/RESULTS.md), the policy got through 17-37% of it from frame 0 for 290 iterations
-    before it held the whole walk. Not yet tried in a training run; 0: uniform starts only (every policy trained
-    before 2026-12-21)"""
+    before it held the whole walk. On that walk a share of 0.25 did not help: it never held the walk in 399 iterations
+    (one seed; benchmarks/RESULTS.md "More epochs per update"). 0: uniform starts only (every policy trained before
+    2026-12-21)"""
     auto_reset: bool = True
     """reset done worlds inside ``step`` (training); False leaves them running (evaluation, refinement)"""
     seed: int = 0
