@@ -212,8 +212,9 @@ def test_sample_clips_frequencies_follow_weights():
 def test_first_frame_share_matches_numpy_with_replayed_uniforms(share):
     n, seed = 400, 31
     _, clip, frame, last = _sample(np.ones(n, np.int32), seed, random_start=True, first_frame_share=share)
-    e_clip, e_frame, e_last = K.sample_clips_numpy(*_uniforms(n, seed)[:2], WEIGHTS, STARTS, LENGTHS,
-                                                   u_first=_uniforms(n, seed)[2], first_share=share)
+    u_clip, u_frame, u_first = _uniforms(n, seed)
+    e_clip, e_frame, e_last = K.sample_clips_numpy(u_clip, u_frame, WEIGHTS, STARTS, LENGTHS, u_first=u_first,
+                                                   first_share=share)
     np.testing.assert_array_equal(clip, e_clip)
     np.testing.assert_array_equal(frame, e_frame)
     np.testing.assert_array_equal(last, e_last)
