@@ -316,6 +316,32 @@ def test_a_bound_on_the_worst_body_terminates_what_the_mean_lets_run():
     assert ended[0.2] is not None and 8 <= ended[0.2] <= 11
 
 
+def test_reference_slip_gate_reads_the_grounded_references_stance():
+    """``slip_gate='reference'``: the stance table marks every foot shape of a standing reference and none of the
+    same reference 10 cm up (not grounded here); the term of zero actions on the standing clip stays near 1, and on
+    the hovering one, whose humanoid falls onto the floor and stands, it is exactly 1 (nothing to count)."""
+    up = standing_clip(frames=20)
+    up = Motion(joints=up.joints + [0, 0, 0.1], fps=30.0, rotations=up.rotations,
+                root_translation=up.root_translation + [0, 0, 0.1], name="hover")
+    reference = build_reference([standing_clip(frames=20), up], 30.0)
+    e = ImitationEnv(reference, EnvConfig(world_count=2, random_start=False, hard_negative=False, auto_reset=False,
+                                          slip_gate="reference", ground_reference=False), device="cpu")
+    stance = e._stance.numpy()
+    assert stance.shape == (40, 4)
+    assert stance[:20].all() and not stance[20:].any()
+    e.weights.copy_(torch.tensor([1.0, 0.0]))
+    e.reset_worlds(np.array([1, 0]))
+    e.weights.copy_(torch.tensor([0.0, 1.0]))
+    e.reset_worlds(np.array([0, 1]))
+    assert e.world_clip.tolist() == [0, 1]
+    slip = []
+    for _ in range(8):
+        e.step(torch.zeros(2, 69))
+        slip.append(e.terms[:, e.term_names.index("slip")].numpy().copy())
+    slip = np.array(slip)
+    assert (slip[:, 1] == 1.0).all() and slip[3:, 0].min() > np.exp(-5.0 * 0.02) and slip[:, 0].min() < 1.0, slip
+
+
 def test_velocity_feedforward_targets_the_reference_rates():
     """With ``velocity_feedforward`` each step's drives aim at the reference hinge rates of the frame the step
     ends on (the position targets' frame); without it the velocity targets stay 0."""

@@ -18,10 +18,15 @@ def shapes():
     return smpl_body_shapes()
 
 
-def _launch(shapes, body_q, body_qd, body_com, k_slip=5.0, columns=6, column=5):
+def _launch(shapes, body_q, body_qd, body_com, k_slip=5.0, columns=6, column=5, stance=None, frame=None):
     terms = wp.full((body_q.shape[0] // B, columns), 7.0, dtype=wp.float32)
+    gate = {}
+    if stance is not None:
+        gate = dict(gate=K.GATE_REFERENCE, stance=wp.array(stance.astype(np.int32), dtype=wp.int32),
+                    frame=wp.array(frame.astype(np.int32), dtype=wp.int32))
     K.launch_contact_slip(wp.array(body_q.astype(np.float32), dtype=wp.transform), wp.array(body_qd.astype(np.float32), dtype=wp.spatial_vector),
-                          wp.array(body_com.astype(np.float32), dtype=wp.vec3), B, warp_shapes(shapes), FLOOR, k_slip, terms, column)
+                          wp.array(body_com.astype(np.float32), dtype=wp.vec3), B, warp_shapes(shapes), FLOOR, k_slip, terms, column,
+                          **gate)
     return terms.numpy()
 
 
@@ -88,3 +93,59 @@ def test_launcher_rejects_a_missing_column(shapes):
     body_q, body_qd, body_com, _ = _flat_foot_state(shapes, (0, 0, 0), (0, 0, 0))
     with pytest.raises(ValueError, match="column"):
         _launch(shapes, body_q, body_qd, body_com, columns=5, column=5)
+
+
+def test_reference_gate_matches_numpy_on_random_states(shapes):
+    """The reference gate counts the shapes the stance table marks at each world's frame, touching or not."""
+    rng = np.random.default_rng(1)
+    body_q, body_qd, body_com = _random_state(rng, N)
+    stance = rng.integers(0, 2, size=(7, 4))
+    stance[0] = 0                        # frame 0: the reference stands on nothing, the term is 1
+    frame = rng.integers(1, 7, size=N)
+    frame[:2] = 0
+    body_qd[3 * B + 7, 0] = np.nan       # world 3's left ankle has a non-finite velocity: 0
+    got = _launch(shapes, body_q, body_qd, body_com, stance=stance, frame=frame)
+    want = K.contact_slip_numpy(body_q.astype(np.float32), body_qd.astype(np.float32), body_com.astype(np.float32), B, shapes,
+                                FLOOR, 5.0, stance=stance[frame])
+    np.testing.assert_allclose(got[:, 5], want, rtol=1e-4, atol=1e-5)
+    assert (got[:2, 5] == 1.0).all() and got[3, 5] == 0.0
+    contact = _launch(shapes, body_q, body_qd, body_com)[:, 5]
+    assert not np.allclose(got[:, 5], contact), "the gates count different shapes on these states"
+
+
+def test_reference_gate_counts_a_foot_in_the_air_where_the_reference_stands(shapes):
+    body_q, body_qd, body_com, _ = _flat_foot_state(shapes, (0.12, -0.16, 0.0), (0.0, 0.0, 0.0))
+    body_q[:, 2] += 0.3                  # the sliding foot box is 30 cm up: the contact gate sees no foot
+    np.testing.assert_allclose(_launch(shapes, body_q, body_qd, body_com)[0, 5], 1.0)
+    stance = np.array([[1, 0, 0, 0], [0, 1, 1, 1]])
+    got = _launch(shapes, body_q, body_qd, body_com, stance=stance, frame=np.array([0]))
+    np.testing.assert_allclose(got[0, 5], np.exp(-5.0 * 0.2), rtol=1e-5)
+    got = _launch(shapes, body_q, body_qd, body_com, stance=stance, frame=np.array([1]))
+    np.testing.assert_allclose(got[0, 5], 1.0, atol=1e-6)   # the other three shapes are still
+
+
+def test_launcher_rejects_a_reference_gate_without_its_table(shapes):
+    body_q, body_qd, body_com, _ = _flat_foot_state(shapes, (0, 0, 0), (0, 0, 0))
+    terms = wp.zeros((1, 6), dtype=wp.float32)
+    args = (wp.array(body_q.astype(np.float32), dtype=wp.transform), wp.array(body_qd.astype(np.float32), dtype=wp.spatial_vector),
+            wp.array(body_com.astype(np.float32), dtype=wp.vec3), B, warp_shapes(shapes), FLOOR, 5.0, terms, 5)
+    with pytest.raises(ValueError, match="stance and frame"):
+        K.launch_contact_slip(*args, gate=K.GATE_REFERENCE)
+    with pytest.raises(ValueError, match="stance must be"):
+        K.launch_contact_slip(*args, gate=K.GATE_REFERENCE, stance=wp.zeros((3, 2), dtype=wp.int32), frame=wp.zeros(1, dtype=wp.int32))
+
+
+def test_reference_foot_stance_marks_feet_within_the_height(shapes):
+    """The rest pose (identity rotations) lifted so that its soles stand at 0, 1.5 and 5 cm: stance within 2 cm."""
+    from morph_warp.motion import quat
+    from morph_warp.motion.kinematics import forward_kinematics
+
+    rot, pos = forward_kinematics(quat.identity((1, B)), np.zeros((1, 3)))
+    body_q = np.repeat(np.concatenate([pos, rot], -1), 3, axis=0)
+    base = -K.shape_lowest_points(shapes, body_q[:1])[0, np.asarray(shapes.foot), 2].min()
+    body_q[..., 2] += base + np.array([0.0, 0.015, 0.05])[:, None]  # the soles at 0, 1.5 and 5 cm
+    stance = K.reference_foot_stance(body_q, shapes, height_m=0.02)
+    assert stance.dtype == np.int32 and stance.shape == (3, 4)
+    np.testing.assert_array_equal(stance, [[1, 1, 1, 1], [1, 1, 1, 1], [0, 0, 0, 0]])  # the soles share one plane
+    with pytest.raises(ValueError, match="> 0"):
+        K.reference_foot_stance(body_q, shapes, height_m=0.0)

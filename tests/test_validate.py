@@ -70,6 +70,8 @@ ENV_CASES = [
     ("k_slip", float("nan"), "--env.k-slip", "must be finite, got nan"),
     ("velocity_feedforward", "no", "--env.velocity-feedforward", "must be true or false, got 'no'"),
     ("first_frame_share", 1.2, "--env.first-frame-share", "must be <= 1, got 1.2"),
+    ("slip_gate", "stance", "--env.slip-gate", "must be 'contact' or 'reference', got 'stance'"),
+    ("slip_stance_height_m", 0.0, "--env.slip-stance-height-m", "must be > 0, got 0.0"),
 ]
 
 PPO_CASES = [

@@ -94,6 +94,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     """Check an ``EnvConfig`` (fields as the ``--env.*`` flags). Raises InputError naming the field."""
     from morph_warp.kernels.imitation import OBSERVATION_VERSIONS
     from morph_warp.sim.pd_gains import PD_GAIN_TABLES
+    from morph_warp.kernels.contact_slip import GATES as SLIP_GATES
 
     c = _Checker(cfg, prefix)
     c.integer("world_count", 1)
@@ -113,6 +114,8 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     for name in ("k_rot", "k_pos", "k_vel", "k_angvel"):
         c.number(name, 0)
     c.number("k_slip", 0)
+    c.choice("slip_gate", tuple(SLIP_GATES))
+    c.number("slip_stance_height_m", 0, low_open=True)
     for name in ("w_rot", "w_pos", "w_vel", "w_angvel", "w_energy", "w_slip"):
         c.number(name, 0)
     c.number("energy_clip_w", 0, low_open=True)

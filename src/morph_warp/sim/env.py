@@ -80,6 +80,14 @@ class EnvConfig:
     14% ("A contact-slip reward term"). 0: computed and shown, not rewarded (every policy trained before 2026-12-21)"""
     k_slip: float = 5.0
     """sharpness of the contact-slip term, s/m: a 0.15 m/s slide scores exp(-0.75) = 0.47, 0.02 m/s scores 0.9"""
+    slip_gate: str = "contact"
+    """which foot shapes the slip term counts: 'contact', those the simulated humanoid touches the floor with (every
+    policy trained before 2026-12-21), or 'reference', those the reference stands on at the current frame (lowest
+    point within ``slip_stance_height_m`` of the floor), wherever the simulated foot is. Under 'contact' a lifted foot
+    never slips, so the term also pays for feet kept off the floor (trained walks seldom stand flat); 'reference'
+    asks for still feet where the reference plants them. Untested on a GPU"""
+    slip_stance_height_m: float = 0.02
+    """the 'reference' gate's stance height (metres above the floor, of the grounded reference's foot shapes)"""
     energy_clip_w: float = 200.0
     """the energy term counts at most this much power (W) per step, so it costs at most w_energy * 200 = 0.1, a tenth
     of a perfect imitation step. Unclipped, falling worlds reached 1e6 W (weighted -500) in an H100 run; clipped at
@@ -303,6 +311,12 @@ class ImitationEnv:
         self._term_weights = arr(cfg.term_weights, wp.float32)
         # the shape table the bundled humanoid was generated from, as lowest_heights reads it (no second MJCF parse)
         self._shapes = warp_shapes(smpl_body_shapes(), device=d)
+        self._slip_gate = contact_slip.GATES[cfg.slip_gate]
+        stance = np.zeros((1, 4), np.int32)
+        if self._slip_gate == contact_slip.GATE_REFERENCE:
+            poses = np.concatenate([reference.body_pos, reference.body_rot], -1)
+            stance = contact_slip.reference_foot_stance(poses, smpl_body_shapes(), cfg.slip_stance_height_m)
+        self._stance = arr(stance, wp.int32)
         self._seed = arr(np.array([cfg.seed * 7919 + 1], np.int32), wp.int32)
         model = self.worlds.model
         self._root_com = arr(model.body_com.numpy().reshape(n, b, 3)[:, 0], wp.vec3)
@@ -420,7 +434,8 @@ class ImitationEnv:
         wp.launch(env_ops.advance_frame_kernel, dim=n, inputs=[self._clip_last], outputs=[self._frame], device=d)
         s = w.state_0
         contact_slip.launch_contact_slip(s.body_q, s.body_qd, w.model.body_com, self.body_count, self._shapes, cfg.floor_height_m,
-                                         cfg.k_slip, self._terms, self.term_names.index(contact_slip.TERM), device=d)
+                                         cfg.k_slip, self._terms, self.term_names.index(contact_slip.TERM), device=d,
+                                         gate=self._slip_gate, stance=self._stance, frame=self._frame)
         imitation.launch_reward(
             s.body_q, s.body_qd, w.model.body_com, (s.joint_q, s.joint_qd, w.control.joint_target_q, w.control.joint_target_qd), self.ref,
             self._frame, self._clip_last, self.body_count,
