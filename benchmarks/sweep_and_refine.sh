@@ -14,6 +14,7 @@
 #   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
+#   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
@@ -32,7 +33,8 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
                 [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
-                [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25")
+                [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25"
+                [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
