@@ -85,7 +85,9 @@ class EnvConfig:
     policy trained before 2026-12-21), or 'reference', those the reference stands on at the current frame (lowest
     point within ``slip_stance_height_m`` of the floor), wherever the simulated foot is. Under 'contact' a lifted foot
     never slips, so the term also pays for feet kept off the floor (trained walks seldom stand flat); 'reference'
-    asks for still feet where the reference plants them. Untested on a GPU"""
+    asks for still feet where the reference plants them. On one walk (CPU, one seed, ``w_slip`` 0.5) it cut the
+    standing feet's slip by 12%, as the contact gate did, and fewer feet stood flat (benchmarks/RESULTS.md "The slip
+    term gated on the reference's stance"). Untested on a GPU"""
     slip_stance_height_m: float = 0.02
     """the 'reference' gate's stance height (metres above the floor, of the grounded reference's foot shapes)"""
     energy_clip_w: float = 200.0
