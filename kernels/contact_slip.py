@@ -70,7 +70,7 @@ def contact_slip_kernel(
         qd = body_qd[i]
         if not (wp.isfinite(p) and wp.isfinite(wp.spatial_top(qd)) and wp.isfinite(wp.spatial_bottom(qd))):
             finite = 0
-        elif (gate == 0 and p[2] - floor <= eps) or (gate == 1 and stance[frame[w], k] != 0):
+        elif (gate == 0 and p[2] - floor <= eps) or (gate == 1 and stance[frame[w], k] != 0):  # GATE_CONTACT, GATE_REFERENCE
             c = wp.transform_point(X, body_com[i])
             v = wp.spatial_top(qd) + wp.cross(wp.spatial_bottom(qd), p - c)
             total += wp.sqrt(v[0] * v[0] + v[1] * v[1])
@@ -144,14 +144,15 @@ def contact_slip_numpy(body_q, body_qd, body_com, body_count: int, shapes: BodyS
     return np.where(finite, value, 0.0)
 
 
-def reference_foot_stance(reference_poses: np.ndarray, shapes: BodyShapes, height_m: float = STANCE_HEIGHT_M,
-                          band: float = LOWEST_POINT_BAND_M) -> np.ndarray:
-    """(F, 4) int32: 1 where the reference stands on foot shape k (``shapes.foot`` order) at frame f, i.e. the
+def reference_foot_stance(foot_heights: np.ndarray, height_m: float = STANCE_HEIGHT_M) -> np.ndarray:
+    """(F, 4) int32: 1 where the reference stands on foot shape k (``BodyShapes.foot`` order) at frame f, i.e. the
     shape's lowest point is at most ``height_m`` above the floor z = 0; the reference gate's table.
 
-    ``reference_poses`` (F, B, 7) body transforms (position, quaternion xyzw; world Z-up metres) of the reference as
-    imitated (after grounding). numpy on the host, once per env."""
+    ``foot_heights`` (F, 4): those lowest points' heights (metres) in the reference as imitated, after grounding
+    (``sim.env.foot_heights``, the Warp shape-height kernel)."""
     if not height_m > 0:
         raise ValueError(f"the stance height must be > 0, got {height_m}")
-    h = shape_lowest_points(shapes, np.asarray(reference_poses, np.float64), band)[:, np.asarray(shapes.foot), 2]
+    h = np.asarray(foot_heights)
+    if h.ndim != 2 or h.shape[1] != 4:
+        raise ValueError(f"foot_heights must be (F, 4), got {h.shape}")
     return (h <= height_m).astype(np.int32)

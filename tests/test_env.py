@@ -316,7 +316,7 @@ def test_a_bound_on_the_worst_body_terminates_what_the_mean_lets_run():
     assert ended[0.2] is not None and 8 <= ended[0.2] <= 11
 
 
-def test_reference_slip_gate_reads_the_grounded_references_stance():
+def test_reference_slip_gate_reads_the_references_stance():
     """``slip_gate='reference'``: the stance table marks every foot shape of a standing reference and none of the
     same reference 10 cm up (not grounded here); the term of zero actions on the standing clip stays near 1, and on
     the hovering one, whose humanoid falls onto the floor and stands, it is exactly 1 (nothing to count)."""

@@ -136,16 +136,21 @@ def test_launcher_rejects_a_reference_gate_without_its_table(shapes):
 
 
 def test_reference_foot_stance_marks_feet_within_the_height(shapes):
-    """The rest pose (identity rotations) lifted so that its soles stand at 0, 1.5 and 5 cm: stance within 2 cm."""
+    """The rest pose (identity rotations) lifted so that its soles stand at 0, 1.5 and 5 cm: stance within 2 cm,
+    from the foot heights of the Warp shape-height kernel (as the env builds the table)."""
+    from morph_warp.kernels.shape_height import shape_height
     from morph_warp.motion import quat
     from morph_warp.motion.kinematics import forward_kinematics
 
     rot, pos = forward_kinematics(quat.identity((1, B)), np.zeros((1, 3)))
     body_q = np.repeat(np.concatenate([pos, rot], -1), 3, axis=0)
     base = -K.shape_lowest_points(shapes, body_q[:1])[0, np.asarray(shapes.foot), 2].min()
-    body_q[..., 2] += base + np.array([0.0, 0.015, 0.05])[:, None]  # the soles at 0, 1.5 and 5 cm
-    stance = K.reference_foot_stance(body_q, shapes, height_m=0.02)
+    body_q[..., 2] += base + np.array([0.0, 0.015, 0.05])[:, None]
+    heights = shape_height(shapes, body_q)[1][..., 2]
+    stance = K.reference_foot_stance(heights, height_m=0.02)
     assert stance.dtype == np.int32 and stance.shape == (3, 4)
     np.testing.assert_array_equal(stance, [[1, 1, 1, 1], [1, 1, 1, 1], [0, 0, 0, 0]])  # the soles share one plane
     with pytest.raises(ValueError, match="> 0"):
-        K.reference_foot_stance(body_q, shapes, height_m=0.0)
+        K.reference_foot_stance(heights, height_m=0.0)
+    with pytest.raises(ValueError, match=r"\(F, 4\)"):
+        K.reference_foot_stance(heights[:, :3])

@@ -201,15 +201,27 @@ def lowest_heights(reference: ReferenceClips, frames=None, device=None, block: i
     With ``joint_q`` (F, 76) the pose of a frame f whose ``joint_q[f]`` differs from the reference's own coordinates
     is the humanoid's forward kinematics of ``joint_q[f]`` (e.g. the reset state, whose hinges are clipped into their
     limits); the other frames keep the reference's bodies, which are that same pose."""
+    return _shape_heights(reference, frames, device, block, joint_q)[0]
+
+
+def foot_heights(reference: ReferenceClips, device=None, block: int = 65536) -> np.ndarray:
+    """(F, 4) float32 height (m above the floor z = 0) of the lowest point of each foot shape (``BodyShapes.foot``
+    order: left foot, left toe, right foot, right toe) in every frame of ``reference``; as :func:`lowest_heights`."""
+    return _shape_heights(reference, None, device, block, None)[1]
+
+
+def _shape_heights(reference, frames, device, block, joint_q):
     from morph_warp.kernels.shape_height import shape_height
 
     shapes = smpl_body_shapes()
     frames = np.arange(reference.frame_count) if frames is None else np.asarray(frames)
-    out = np.empty(len(frames), np.float32)
+    lowest = np.empty(len(frames), np.float32)
+    feet = np.empty((len(frames), len(shapes.foot)), np.float32)
     for i in range(0, len(frames), block):
         f = frames[i:i + block]
-        out[i:i + block] = shape_height(shapes, _frame_poses(reference, f, joint_q), device=device)[0]
-    return out
+        lowest[i:i + block], points = shape_height(shapes, _frame_poses(reference, f, joint_q), device=device)
+        feet[i:i + block] = points[..., 2]
+    return lowest, feet
 
 
 def _frame_poses(reference: ReferenceClips, frames: np.ndarray, joint_q: np.ndarray | None) -> np.ndarray:
@@ -314,10 +326,9 @@ class ImitationEnv:
         # the shape table the bundled humanoid was generated from, as lowest_heights reads it (no second MJCF parse)
         self._shapes = warp_shapes(smpl_body_shapes(), device=d)
         self._slip_gate = contact_slip.GATES[cfg.slip_gate]
-        stance = np.zeros((1, 4), np.int32)
+        stance = np.zeros((1, self._shapes.foot.shape[0]), np.int32)  # the contact gate reads no table
         if self._slip_gate == contact_slip.GATE_REFERENCE:
-            poses = np.concatenate([reference.body_pos, reference.body_rot], -1)
-            stance = contact_slip.reference_foot_stance(poses, smpl_body_shapes(), cfg.slip_stance_height_m)
+            stance = contact_slip.reference_foot_stance(foot_heights(reference, d), cfg.slip_stance_height_m)
         self._stance = arr(stance, wp.int32)
         self._seed = arr(np.array([cfg.seed * 7919 + 1], np.int32), wp.int32)
         model = self.worlds.model
