@@ -31,7 +31,8 @@ from morph_warp.motion.surface import LOWEST_POINT_BAND_M, shape_lowest_points
 
 TERM = "slip"
 CONTACT_EPS_M = 0.005
-GATE_CONTACT, GATE_REFERENCE = 0, 1
+GATE_CONTACT = wp.constant(0)
+GATE_REFERENCE = wp.constant(1)
 GATES = {"contact": GATE_CONTACT, "reference": GATE_REFERENCE}
 STANCE_HEIGHT_M = 0.02
 
@@ -70,7 +71,7 @@ def contact_slip_kernel(
         qd = body_qd[i]
         if not (wp.isfinite(p) and wp.isfinite(wp.spatial_top(qd)) and wp.isfinite(wp.spatial_bottom(qd))):
             finite = 0
-        elif (gate == 0 and p[2] - floor <= eps) or (gate == 1 and stance[frame[w], k] != 0):  # GATE_CONTACT, GATE_REFERENCE
+        elif (gate == GATE_CONTACT and p[2] - floor <= eps) or (gate == GATE_REFERENCE and stance[frame[w], k] != 0):
             c = wp.transform_point(X, body_com[i])
             v = wp.spatial_top(qd) + wp.cross(wp.spatial_bottom(qd), p - c)
             total += wp.sqrt(v[0] * v[0] + v[1] * v[1])
