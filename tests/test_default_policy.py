@@ -5,6 +5,7 @@ import json
 import re
 
 import numpy as np
+import torch
 
 from morph_warp.assets import asset_path
 from morph_warp.pipeline.policy import DEFAULT_MODEL_CARD, bundled_checkpoint, load_policy
@@ -25,16 +26,23 @@ def test_bundled_policy_loads_and_its_card_matches_it():
     assert not re.search(rb"/(work|root|home|tmp)/|\.dev/", path.read_bytes())
 
 
-def test_a_saved_config_keeps_the_env_it_was_trained_in():
+def test_a_saved_config_keeps_the_env_it_was_trained_in(tmp_path):
     """Fields added after a checkpoint was written take the values of the env it trained in, not today's defaults:
-    the bundled policy (saved before them) sees observation version 1 and an ungrounded reference."""
+    a policy file saved before ``observation_version`` and ``ground_reference`` existed (the bundled policy of
+    2026-12-14 was one) sees observation version 1 and an ungrounded reference."""
     from morph_warp.sim.env import EnvConfig
 
-    policy = load_policy(bundled_checkpoint())
-    saved = policy.config["env"]
-    assert "observation_version" not in saved and "ground_reference" not in saved
+    saved = torch.load(bundled_checkpoint(), map_location="cpu", weights_only=True)
+    for field in ("observation_version", "ground_reference"):
+        saved["config"]["env"].pop(field)
+    old = tmp_path / "old_policy.pt"
+    torch.save(saved, old)
+    policy = load_policy(old)
     assert policy.env_config.observation_version == 1 and policy.env_config.ground_reference is False
     assert EnvConfig().observation_version == 2 and EnvConfig().ground_reference is True
+    # the bundled file itself records the fields it was trained with
+    current = load_policy(bundled_checkpoint())
+    assert current.env_config.observation_version == 2 and current.env_config.ground_reference is True
 
 
 def test_refine_without_checkpoint_uses_the_bundled_policy(tmp_path):

@@ -369,6 +369,11 @@ def test_curves_png_from_a_history_with_gaps(tmp_path):
     assert img.shape[:2] == (800, 1500)
     with pytest.raises(ValueError):
         plot_curves([], tmp_path / "d.png")
+    # the evaluations from frame 0 are drawn beside the training episodes' success and MPJPE
+    for row in history[1::2]:
+        row.update({"eval/completed": 0.25, "eval/survived": 0.6, "eval/mpjpe_mm": 80.0})
+    plot_curves(history, tmp_path / "e.png")
+    assert not np.array_equal(matplotlib.image.imread(tmp_path / "e.png"), img)
 
 
 def test_help_lists_config_flags_with_their_docs(capsys):

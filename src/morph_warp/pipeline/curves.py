@@ -13,8 +13,9 @@ PANELS = (
     ("unit terms", "reward terms in [0, 1] (unweighted mean per step)", "reward"),
     ("other terms", "other reward terms (unweighted mean per step)", "reward"),
     (("reward/total",), "total reward (weighted sum, mean per step)", "reward"),
-    (("success_rate",), "success rate (episodes that reached the clip's end)", "share"),
-    (("mpjpe_mm",), "MPJPE", "mm"),
+    (("success_rate", "eval/completed", "eval/survived"),
+     "success (episodes to the clip's end); evaluation from frame 0", "share"),
+    (("mpjpe_mm", "eval/mpjpe_mm"), "MPJPE (training episodes); evaluation from frame 0", "mm"),
     (("steps_per_s",), "throughput", "env steps / s"),
 )
 
@@ -31,13 +32,15 @@ def _series(history: list[dict], key: str) -> tuple[list[float], list[float]]:
 
 
 def plot_curves(history: list[dict], path) -> Path:
-    """Draw reward terms, total reward, success rate, MPJPE and throughput against env steps (PNG, 1500 x 800).
+    """Draw reward terms, total reward, success rate, MPJPE and throughput against env steps (PNG, 1500 x 800);
+    the evaluations from frame 0 (``eval/*``, every ``--eval-every`` iterations) beside the training episodes' values.
 
     Written to ``path`` atomically.
 
     Args:
         history: one dict per iteration with ``env_steps`` and the runner's stats (``reward/<term>``,
-            ``success_rate`` in [0, 1], ``mpjpe_mm``, ``steps_per_s``); missing or non-finite values are
+            ``success_rate`` in [0, 1], ``mpjpe_mm``, ``steps_per_s``, and in evaluated iterations ``eval/completed``,
+            ``eval/survived`` in [0, 1] and ``eval/mpjpe_mm``); missing or non-finite values are
             skipped (``success_rate`` is NaN in iterations where no episode ended).
         path: the PNG file to write.
 
@@ -61,7 +64,7 @@ def plot_curves(history: list[dict], path) -> Path:
             xs, ys = _series(history, k)
             if xs:
                 ax.plot(xs, ys, marker="." if len(xs) < 30 else None, label=k.removeprefix("reward/"))
-        if isinstance(what, str) and keys:
+        if (isinstance(what, str) and keys) or len(keys) > 1:
             ax.legend(fontsize="small", ncol=2)
         ax.set_title(title, fontsize="medium")
         ax.set_xlabel("env steps")
