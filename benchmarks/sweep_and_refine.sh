@@ -6,7 +6,8 @@
 #   bash benchmarks/sweep_and_refine.sh DATA OUT [ARM ...]
 #
 # DATA is the folder holding the shared generator outputs (mdm_dance/, mdm_text/); OUT receives the sweep's
-# table (train_sweep_<NAME>.json), the best policy (best_policy.pt) and the refine reports (refine_*.json).
+# table (train_sweep_<NAME>.json), the best policy (best_policy.pt), the best run's history and curves
+# (best_history.jsonl, best_curves.png) and the refine reports (refine_*.json).
 # ARMs name configs of the sweep (default: base kl10 kl30):
 #   base   the defaults                         kl10   --ppo.desired-kl 0.1
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
@@ -15,6 +16,8 @@
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 #   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
+#   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
+#          arm: its actor, normaliser, settings and last learning rate; a new critic learns alone first)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
@@ -34,7 +37,8 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
                 [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25"
-                [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference")
+                [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference"
+                [init]="--init default --init-critic-iterations 20")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
@@ -66,6 +70,8 @@ BEST=$(head -n1 "$WORK/runs/best.txt" | awk '{print $1}')
 stage "swept; best run: $BEST"
 python3 "$HERE/../scripts/export_policy.py" "$WORK/runs/$BEST/checkpoint.pt" "$OUT/best_policy.pt" \
   --rename "$WORK/=RUNS/" --rename "$DATA/=data/"
+cp "$WORK/runs/$BEST/history.jsonl" "$OUT/best_history.jsonl"
+[ -f "$WORK/runs/$BEST/curves.png" ] && cp "$WORK/runs/$BEST/curves.png" "$OUT/best_curves.png"
 
 refine() {  # refine SET_NAME INPUT...
   local set=$1; shift

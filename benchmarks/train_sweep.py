@@ -23,7 +23,8 @@ per-clip result of its last evaluation (which clips were imitated to the end).
 ``lr@end`` is the learning rate after the last updates, ``lr_mean@end`` its mean over their Adam steps: with the
 adaptive-KL rule the rate climbs and falls within every update, so the two differ several-fold.
 ``--resume`` continues every run that has a checkpoint for ``--minutes`` more (sweeps longer than
-one device call).
+one device call); a config's ``--init POLICY`` and ``--init-critic-iterations N`` apply to its first call only (the
+checkpoint records the start, and train refuses ``--init`` with ``--resume``).
 """
 
 from __future__ import annotations
@@ -144,6 +145,23 @@ def main(argv=None) -> int:
     return report(args, configs, codes)
 
 
+START_ONLY_FLAGS = ("--init", "--init-critic-iterations")
+
+
+def resume_flags(flags: list[str]) -> list[str]:
+    """``flags`` without the options that only start a run (:data:`START_ONLY_FLAGS`, each with its value, given as
+    ``--flag VALUE`` or ``--flag=VALUE``): a resumed run carries them in its checkpoint."""
+    kept, skip = [], False
+    for flag in flags:
+        if skip:
+            skip = False
+        elif flag in START_ONLY_FLAGS:
+            skip = True
+        elif not flag.startswith(tuple(f + "=" for f in START_ONLY_FLAGS)):
+            kept.append(flag)
+    return kept
+
+
 def launch(args, configs: dict[str, list[str]]) -> dict[str, int]:
     """Start one `morph-warp train` per config (the first alone until its first iteration), wait for all; exit codes."""
     args.out.mkdir(parents=True, exist_ok=True)
@@ -154,7 +172,7 @@ def launch(args, configs: dict[str, list[str]]) -> dict[str, int]:
         resume = args.resume and (run / "checkpoint.pt").exists()
         cmd = [sys.executable, "-m", "morph_warp", "train", "--motions", *args.motions, "--out", str(run),
                "--device", args.device, "--worlds", str(args.worlds), "--minutes", str(args.minutes),
-               "--seed", str(args.seed), *(["--resume"] if resume else []), *flags]
+               "--seed", str(args.seed), *(["--resume", *resume_flags(flags)] if resume else flags)]
         log = open(run / "log.txt", "a" if resume else "w")
         procs[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), cmd)
         print(f"started {name}: {shlex.join(cmd[2:])}", flush=True)

@@ -87,3 +87,10 @@ def test_report_only_compares_runs_already_on_disk_without_training(tmp_path, mo
     with pytest.raises(SystemExit):  # a config without a run on disk is an error, not a silent row
         train_sweep.main(argv + ["--config", "missing="])
     assert "no history.jsonl for missing" in capsys.readouterr().err
+
+
+def test_a_resumed_run_drops_the_flags_that_only_start_it():
+    flags = ["--ppo.desired-kl", "0.1", "--init", "default", "--init-critic-iterations", "20", "--eval-every", "25"]
+    assert train_sweep.resume_flags(flags) == ["--ppo.desired-kl", "0.1", "--eval-every", "25"]
+    assert train_sweep.resume_flags(["--init=RUN/policy.pt", "--env.k-vel", "3"]) == ["--env.k-vel", "3"]
+    assert train_sweep.resume_flags(["--env.w-slip", "0.5"]) == ["--env.w-slip", "0.5"]
