@@ -81,9 +81,9 @@ class TrainConfig:
     run ended (unless --ppo.learning-rate is given). Not with --resume"""
     init_critic_iterations: int = 0
     """with --init: the first this many iterations train only the fresh critic, the actor stays as it is. Measured from
-    the first bundled policy (2026-12-14; CPU, 64 worlds): the first actor update's approx-KL was 1.85 at the config's starting lr 1e-4,
-    0.082 at the run's final lr (what --init uses) and 0.085 after 4 critic-only iterations; the evaluation MPJPE
-    stayed at 182-186 mm in all three. So it is off by default"""
+    the first bundled policy (2026-12-14; CPU, 64 worlds): the first actor update's approx-KL was 1.85 at the config's
+    starting lr 1e-4, 0.082 at the run's final lr (what --init uses) and 0.085 after 4 critic-only iterations; the
+    evaluation MPJPE stayed at 182-186 mm in all three. So it is off by default"""
     rerun: str | None = field(default=None, metadata={"metavar": "FILE.rrd"})
     """at the end, record rollouts of the trained policy (reference and simulated skeletons, contacts, rewards) to this .rrd file"""
     seed: int = 0

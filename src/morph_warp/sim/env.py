@@ -127,9 +127,9 @@ class EnvConfig:
     the targets move; refine still compares its output with the input as given. Generated clips sink and float: of
     the shared clips' frames 36% are more than 1 cm under the floor (down to 47 cm) and 30% float more than 5 cm
     (up to 62 cm), targets no physical humanoid can follow. Raising them did not change random-start survival, with
-    zero actions or with the first bundled policy (2026-12-14; CPU, benchmarks/RESULTS.md); a perfect imitation now scores a perfect
-    reward. Not yet tried in a training run. False imitates the reference as it is (policies trained before
-    2026-12-17 did)"""
+    zero actions or with the first bundled policy (2026-12-14; CPU, benchmarks/RESULTS.md); a perfect imitation now
+    scores a perfect reward. The bundled policy of 2026-12-21 trained with it. False imitates the reference as it is
+    (policies trained before 2026-12-17 did)"""
     float_window_s: float = 1.0
     """seconds a frame's whole neighbourhood must be off the floor before ``ground_reference`` lowers it (a jump's
     flight is shorter); 0 never lowers"""
@@ -154,8 +154,8 @@ class EnvConfig:
     into it until the constraint force carries the weight. The plane is raised by that depth, so that resting bodies
     touch z = 0, where the motions and the metrics have the floor (a contact offset, as PhysX's rest offset;
     SolverMuJoCo zeroes geom margins on the box feet, so MuJoCo's margin cannot do it). The depth is calibrated on
-    refined motion: with the first bundled policy (2026-12-14) on 200 held-out clips (CPU), accepted clips' Penetrate was 2.5 mm on the
-    plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands 1.8 mm above z = 0,
+    refined motion: with the first bundled policy (2026-12-14) on 200 held-out clips (CPU), accepted clips' Penetrate
+    was 2.5 mm on the plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands 1.8 mm above z = 0,
     within the metrics' 5 mm contact eps). 0 is the old floor"""
 
     @property
