@@ -155,8 +155,8 @@ class EnvConfig:
     touch z = 0, where the motions and the metrics have the floor (a contact offset, as PhysX's rest offset;
     SolverMuJoCo zeroes geom margins on the box feet, so MuJoCo's margin cannot do it). The depth is calibrated on
     refined motion: with the first bundled policy (2026-12-14) on 200 held-out clips (CPU), accepted clips' Penetrate
-    was 2.5 mm on the plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands 1.8 mm above z = 0,
-    within the metrics' 5 mm contact eps). 0 is the old floor"""
+    was 2.5 mm on the plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands
+    1.8 mm above z = 0, within the metrics' 5 mm contact eps). 0 is the old floor"""
 
     @property
     def solver_steps_per_control(self) -> int:
