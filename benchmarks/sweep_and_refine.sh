@@ -17,7 +17,8 @@
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 #   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
 #   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
-#          arm: its actor, normaliser, settings and last learning rate; a new critic learns alone first)
+#          arm and then its init arm: its actor, normaliser, settings and last learning rate; a new critic learns
+#          alone first)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
