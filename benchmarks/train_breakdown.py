@@ -79,6 +79,7 @@ def build(args, policy, timed: bool):
     None. The VAE is trained for ``--vae-epochs`` only: its size, not its fit, sets the prior reward's cost."""
     import torch
 
+    from morph_warp.cli.common import expand_inputs
     from morph_warp.pipeline.train import load_motions
     from morph_warp.prior import PriorReward, train_vae
     from morph_warp.prior.train import VAEConfig
@@ -90,7 +91,7 @@ def build(args, policy, timed: bool):
     from morph_warp.sim.reference import build_reference
 
     env_cfg = dataclasses.replace(policy.env_config, world_count=args.worlds, seed=0, auto_reset=True)
-    reference = build_reference(load_motions(args.motions, max_tilt_deg=policy.max_tilt_deg), env_cfg.control_hz)
+    reference = build_reference(load_motions(expand_inputs(args.motions), max_tilt_deg=policy.max_tilt_deg), env_cfg.control_hz)
     vae_cfg = dataclasses.replace(config_from_dict(VAEConfig, policy.config.get("vae")), epochs=args.vae_epochs, min_steps=0)
     vae, _ = train_vae(reference_feature_deltas(reference), vae_cfg, device=args.device, seed=0)
     env = ImitationEnv(reference, env_cfg, device=args.device)
