@@ -39,10 +39,11 @@ from _solver_load import SolverLoad  # noqa: E402
 
 class TimedEnv:
     """A ``VecEnv`` that forwards to ``env`` and adds the wall time of every ``step`` (device synchronised before
-    and after) to ``seconds``; ``load`` samples the solver's workload after each step."""
+    and after) to ``seconds``; ``load`` (a ``SolverLoad``, replaceable) samples the solver's workload after each
+    step."""
 
     def __init__(self, env, sync, load: SolverLoad):
-        self._env, self._sync, self._load = env, sync, load
+        self._env, self._sync, self.load = env, sync, load
         self.seconds = 0.0
 
     def __getattr__(self, name):
@@ -54,7 +55,7 @@ class TimedEnv:
         out = self._env.step(actions)
         self._sync()
         self.seconds += time.perf_counter() - t0
-        self._load.sample()
+        self.load.sample()
         return out
 
 
@@ -75,8 +76,9 @@ class TimedReward:
 
 
 def build(args, policy, timed: bool):
-    """(runner, env, timers) as ``morph-warp train --init`` builds them; ``timers`` is (TimedEnv, TimedReward) or
-    None. The VAE is trained for ``--vae-epochs`` only: its size, not its fit, sets the prior reward's cost."""
+    """(runner, env, timers, sync) as ``morph-warp train --init`` builds them: ``timers`` is (TimedEnv, TimedReward)
+    or None, ``sync()`` waits for the device. The VAE is trained for ``--vae-epochs`` only: its size, not its fit,
+    sets the prior reward's cost."""
     import torch
 
     from morph_warp.cli.common import expand_inputs
@@ -99,8 +101,7 @@ def build(args, policy, timed: bool):
     sync = (lambda: torch.cuda.synchronize(env.obs.device)) if env.obs.device.type == "cuda" else (lambda: None)
     timers = None
     if timed:
-        load = SolverLoad(env.worlds.solver, args.iterations * policy_steps(policy) + 1)
-        timers = (TimedEnv(env, sync, load), TimedReward(prior, sync))
+        timers = (TimedEnv(env, sync, SolverLoad(env.worlds.solver, policy_steps(policy))), TimedReward(prior, sync))
         env_for_runner, prior = timers
     else:
         env_for_runner = env
@@ -111,7 +112,7 @@ def build(args, policy, timed: bool):
     runner.actor_critic.actor.load_state_dict(policy.actor_critic.actor.state_dict())
     if runner.normalizer is not None and policy.normalizer is not None:
         runner.normalizer.load_state_dict(policy.normalizer.state_dict())
-    return runner, env, timers, sync, reference
+    return runner, env, timers, sync
 
 
 def policy_steps(policy) -> int:
@@ -121,11 +122,11 @@ def policy_steps(policy) -> int:
 
 def run_train(args, policy, timed: bool) -> dict:
     """Part 1 (``timed`` False) or 2: means over ``--iterations`` iterations after one warm-up."""
-    runner, env, timers, sync, _ = build(args, policy, timed)
+    runner, env, timers, _ = build(args, policy, timed)
     runner.run_iteration()  # warm-up: graph capture, kernel loads, allocator
-    if timers:
+    if timers:  # count the timed iterations only
         timers[0].seconds = timers[1].seconds = 0.0
-        timers[0]._load._count = 0
+        timers[0].load = SolverLoad(env.worlds.solver, args.iterations * policy_steps(policy))
     stats = [runner.run_iteration() for _ in range(args.iterations)]
     n = len(stats)
     out = {"steps_per_s": sum(s["steps_per_s"] for s in stats) / n,
@@ -137,7 +138,7 @@ def run_train(args, policy, timed: bool) -> dict:
         out["env_step_s"] = timers[0].seconds / n
         out["prior_s"] = timers[1].seconds / n
         out["rest_of_collect_s"] = out["collect_s"] - out["env_step_s"] - out["prior_s"]
-        out["solver_load"] = timers[0]._load.summary()
+        out["solver_load"] = timers[0].load.summary()
     del runner, env, timers
     gc.collect()
     return out
@@ -147,7 +148,7 @@ def run_env_only(args, policy) -> dict:
     """Part 3: the training env stepped with random actions, no learner."""
     import torch
 
-    runner, env, _, sync, _ = build(args, policy, timed=False)
+    runner, env, _, sync = build(args, policy, timed=False)
     del runner
     env.reset()
     gen = torch.Generator(device=env.actions.device).manual_seed(0)
