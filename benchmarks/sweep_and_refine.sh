@@ -19,6 +19,8 @@
 #   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
 #          arm and then its init arm: its actor, normaliser, settings and last learning rate; a new critic learns
 #          alone first)
+#   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
+#          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
 # name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
@@ -39,7 +41,8 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
                 [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25"
                 [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference"
-                [init]="--init default --init-critic-iterations 20")
+                [init]="--init default --init-critic-iterations 20"
+                [initrr]="--init default --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }

@@ -179,6 +179,7 @@ def imitation_reward_kernel(
     max_speed: float,
     max_angvel: float,
     max_body_error: float,
+    max_root_drift: float,
     # outputs
     terms: wp.array2d[float],
     mpjpe: wp.array[float],
@@ -194,7 +195,9 @@ def imitation_reward_kernel(
     e_ang = float(0.0)
     err = float(0.0)
     err_max = float(0.0)
+    err_pose = float(0.0)
     finite = int(1)
+    dp0 = ref_pos[f * B] - wp.transform_get_translation(body_q[w * B])  # the root's position error
     for b in range(B):
         p, q, v, om = body_state(body_q, body_qd, body_com, w * B + b)
         dp = ref_pos[f * B + b] - p
@@ -208,6 +211,7 @@ def imitation_reward_kernel(
         e_ang += wp.dot(dw, dw)
         body_err = wp.length(dp)
         err += body_err
+        err_pose += wp.length(dp - dp0)
         err_max = wp.max(err_max, body_err)
         if not (wp.isfinite(p) and wp.isfinite(v) and wp.isfinite(om)):
             finite = 0
@@ -235,7 +239,10 @@ def imitation_reward_kernel(
         terms[w, 3] = wp.exp(-k_angvel * e_ang / (3.0 * fb))
         terms[w, 4] = -power
         mpjpe[w] = m
-        terminated[w] = wp.where(m > max_mpjpe or err_max > max_body_error, 1, 0)
+        if max_root_drift > 0.0:  # the pose about the root, and the root's drift, judged apart
+            terminated[w] = wp.where(err_pose / fb > max_mpjpe or wp.length(dp0) > max_root_drift or err_max > max_body_error, 1, 0)
+        else:
+            terminated[w] = wp.where(m > max_mpjpe or err_max > max_body_error, 1, 0)
     truncated[w] = wp.where(terminated[w] == 0 and f >= clip_last[w], 1, 0)
 
 
@@ -262,11 +269,14 @@ def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_co
 
 
 def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body_count, layout, gains, max_mpjpe, out, device=None,
-                  max_speed=1.0e30, max_angvel=1.0e30, max_body_error=1.0e30):
+                  max_speed=1.0e30, max_angvel=1.0e30, max_body_error=1.0e30, max_root_drift=0.0):
     """Reward terms, MPJPE, termination and truncation of all worlds.
 
     A world is terminated when its MPJPE (mean body position error, m) exceeds ``max_mpjpe`` or the
-    error of any one body exceeds ``max_body_error`` (m).
+    error of any one body exceeds ``max_body_error`` (m). With ``max_root_drift`` > 0 the mean error is judged
+    about the root instead: terminated when the pose error (mean over bodies of |(ref_b - ref_root) - (p_b -
+    p_root)|, m) exceeds ``max_mpjpe`` or the root's position error exceeds ``max_root_drift`` (m) (or the worst
+    body ``max_body_error``); the MPJPE written is the global one either way.
 
     A world with a non-finite state, or a body faster than ``max_speed`` (m/s, centre-of-mass
     speed) or spinning faster than ``max_angvel`` (rad/s), gets zero terms, MPJPE 2 x max_mpjpe
@@ -289,7 +299,7 @@ def launch_reward(body_q, body_qd, body_com, joints, ref, frame, clip_last, body
         dim=n,
         inputs=[body_q, body_qd, body_com, *joints, dof_ke, dof_kd, *ref, frame, clip_last, body_count, *layout,
                 float(k_rot), float(k_pos), float(k_vel), float(k_angvel), float(max_mpjpe),
-                float(max_speed), float(max_angvel), float(max_body_error)],
+                float(max_speed), float(max_angvel), float(max_body_error), float(max_root_drift)],
         outputs=list(out),
         device=device,
     )
@@ -341,7 +351,7 @@ def observation_numpy(body_q, body_qd, body_com, ref, frame, clip_last, B, versi
 
 
 def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, layout, gains, max_mpjpe,
-                 max_speed=np.inf, max_angvel=np.inf, max_body_error=np.inf):
+                 max_speed=np.inf, max_angvel=np.inf, max_body_error=np.inf, max_root_drift=0.0):
     """numpy twin of ``imitation_reward_kernel`` -> (terms (N,5), mpjpe (N,), terminated, truncated)."""
     n = frame.shape[0]
     cpw, dpw, hc, hd = layout
@@ -364,7 +374,13 @@ def reward_numpy(body_q, body_qd, body_com, joints, ref, frame, clip_last, B, la
     ], -1)
     body_error = np.linalg.norm(rpos[frame] - p, axis=-1)
     mpjpe = np.mean(body_error, -1)
-    terminated = ((mpjpe > max_mpjpe) | (body_error.max(-1) > max_body_error)).astype(np.int32)
+    if max_root_drift > 0:
+        root_error = rpos[frame][:, :1] - p[:, :1]
+        pose_error = np.linalg.norm(rpos[frame] - p - root_error, axis=-1).mean(-1)
+        judged = (pose_error > max_mpjpe) | (np.linalg.norm(root_error[:, 0], axis=-1) > max_root_drift)
+    else:
+        judged = mpjpe > max_mpjpe
+    terminated = (judged | (body_error.max(-1) > max_body_error)).astype(np.int32)
     # a world with a non-finite or exploded state gets zero terms, MPJPE 2 x max and is terminated
     bad = ~(np.isfinite(p).all((-1, -2)) & np.isfinite(v).all((-1, -2)) & np.isfinite(om).all((-1, -2)) & np.isfinite(terms[:, 4]))
     with np.errstate(invalid="ignore"):

@@ -316,6 +316,30 @@ def test_a_bound_on_the_worst_body_terminates_what_the_mean_lets_run():
     assert ended[0.2] is not None and 8 <= ended[0.2] <= 11
 
 
+def test_judging_about_the_root_lets_a_humanoid_trail_a_gliding_reference():
+    """A reference that stands for 10 frames and then glides at 1 m/s in its standing pose: the humanoid standing
+    still with zero actions falls 0.5 m behind about 15 steps later and the paper's rule ends it there; with
+    ``max_root_drift_m`` 1.0 its pose is judged about the root (a standing pose, still close) and the episode runs
+    until the pelvis trails by 1 m, about 15 steps more."""
+    clip = standing_clip(frames=70)
+    glide = np.maximum(np.arange(70) - 10, 0)[:, None] * np.array([1.0 / 30.0, 0.0, 0.0])
+    clip = Motion(joints=clip.joints + glide[:, None], fps=30.0, rotations=clip.rotations,
+                  root_translation=clip.root_translation + glide, name="glide")
+    reference = build_reference([clip], 30.0)
+    ended = {}
+    for drift in (None, 1.0):
+        e = ImitationEnv(reference, EnvConfig(world_count=1, random_start=False, hard_negative=False, auto_reset=False,
+                                              max_root_drift_m=drift), device="cpu")
+        e.reset()
+        for step in range(60):
+            e.step(torch.zeros(1, 69))
+            if int(e.terminated[0]):
+                ended[drift] = (step, float(e.mpjpe[0]))
+                break
+    assert 21 <= ended[None][0] <= 27 and ended[None][1] > 0.5
+    assert 36 <= ended[1.0][0] <= 42 and ended[1.0][1] > 0.95  # the MPJPE reported is the global one
+
+
 def test_reference_slip_gate_reads_the_references_stance():
     """``slip_gate='reference'``: the stance table marks every foot shape of a standing reference and none of the
     same reference 10 cm up (not grounded here); the term of zero actions on the standing clip stays near 1, and on

@@ -197,3 +197,36 @@ def test_reward_terminates_on_the_worst_body_like_numpy(data):
     assert not off.any(), "max_mpjpe 10 m and no body bound: nothing terminates"
     np.testing.assert_array_equal(on, (body_error.max(-1) > limit).astype(np.int32))
     assert 0 < on.sum() < N
+
+
+def test_reward_judges_about_the_root_like_numpy(data):
+    """With ``max_root_drift`` the mean error is judged about the root: a world shifted bodily by 0.6 m is ended by the
+    global rule but not about the root while the shift is under the drift bound, and ended once it is above it;
+    terms and MPJPE stay the global ones. The kernel matches numpy in every case."""
+    gains = (0.3, 100.0, 0.1, 0.1)
+    joints = tuple(wp.array(j) for j in data["joints"])
+    ref_pos = np.asarray(data["ref"][0]).reshape(F, B, 3)
+    body_q = data["body_q"].copy().reshape(N, B, 7)
+    body_q[..., :3] = ref_pos[data["frame"]] + 0.01  # every world close to its reference (1.7 cm per body)
+    body_q[2, :, :3] += np.array([0.6, 0.0, 0.0])  # world 2: the whole body 0.6 m off, the pose exact
+    body_q[5, 7, :3] += np.array([0.0, 0.0, 3.0])  # world 5: one body 3 m off its place about the root
+    d = dict(data, body_q=body_q.reshape(N * B, 7))
+    a = _wp(d)
+    results = {}
+    for drift in (0.0, 1.0, 0.5):
+        out = (wp.zeros((N, 5), dtype=wp.float32), wp.zeros(N, dtype=wp.float32), wp.zeros(N, dtype=wp.int32), wp.zeros(N, dtype=wp.int32))
+        K.launch_reward(a["body_q"], a["body_qd"], a["body_com"], joints, a["ref"], a["frame"], a["clip_last"], B,
+                        (CPW, DPW, HC, HD), (wp.array(data["ke"]), wp.array(data["kd"]), *gains), 0.1, out, max_root_drift=drift)
+        expect = K.reward_numpy(d["body_q"], d["body_qd"], d["body_com"], data["joints"], d["ref"], d["frame"], d["clip_last"], B,
+                                (CPW, DPW, HC, HD), (data["ke"], data["kd"], *gains), 0.1, max_root_drift=drift)
+        np.testing.assert_allclose(out[0].numpy(), expect[0], rtol=2e-4, atol=1e-5)
+        np.testing.assert_allclose(out[1].numpy(), expect[1], rtol=1e-5)
+        np.testing.assert_array_equal(out[2].numpy(), expect[2])
+        np.testing.assert_array_equal(out[3].numpy(), expect[3])
+        results[drift] = (out[1].numpy(), out[2].numpy())
+    (m_global, t_global), (m_root, t_root), (_, t_tight) = results[0.0], results[1.0], results[0.5]
+    np.testing.assert_array_equal(m_global, m_root)  # the MPJPE written is the global one
+    assert t_global[2] == 1 and t_root[2] == 0 and t_tight[2] == 1  # 0.6 m of drift: global ends it, 1 m bound not, 0.5 m does
+    assert t_global[5] == 1 and t_root[5] == 1  # 3 m / 24 bodies = 0.125 m > 0.1 about the root as well as globally
+    others = [0, 1, 3, 4, 6]
+    assert not t_global[others].any() and not t_root[others].any() and not t_tight[others].any()

@@ -459,8 +459,9 @@ def test_exported_policy_file_loads_the_same_policy(files, tmp_path):
 
 
 def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
-    """``max_body_error_m`` ends training episodes; refine (and training's evaluation) judge failure by the mean
-    error alone, so a policy trained with a bound that every frame breaks refines as one trained without it."""
+    """``max_body_error_m`` and ``max_root_drift_m`` end training episodes; refine (and training's evaluation) judge
+    failure by the mean error alone, so a policy trained with bounds that every frame breaks refines as one trained
+    without them."""
     import dataclasses
 
     from morph_warp.pipeline.policy import load_policy
@@ -468,7 +469,8 @@ def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
     from morph_warp.sim.reference import build_reference
 
     policy = load_policy(files["checkpoint"])
-    bounded = dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, max_body_error_m=1e-6))
+    bounded = dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, max_body_error_m=1e-6,
+                                                                            max_root_drift_m=1e-6))
     reference = build_reference([standing_motion(12)], 30.0)
     free_sims, _ = simulate(reference, policy, device="cpu", batch=1, seed=0)
     bound_sims, _ = simulate(reference, bounded, device="cpu", batch=1, seed=0)

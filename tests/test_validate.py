@@ -58,6 +58,7 @@ ENV_CASES = [
     ("action_scale", 0.0, "--env.action-scale", "must be > 0, got 0.0"),
     ("max_mpjpe_m", -0.5, "--env.max-mpjpe-m", "must be > 0, got -0.5"),
     ("max_body_error_m", 0.0, "--env.max-body-error-m", "must be > 0, got 0.0"),
+    ("max_root_drift_m", -1.0, "--env.max-root-drift-m", "must be > 0, got -1.0"),
     ("k_pos", -1.0, "--env.k-pos", "must be >= 0, got -1.0"),
     ("w_energy", float("inf"), "--env.w-energy", "must be finite, got inf"),
     ("energy_clip_w", 0, "--env.energy-clip-w", "must be > 0, got 0"),

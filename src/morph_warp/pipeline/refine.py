@@ -196,10 +196,10 @@ def input_up_axis(motions) -> str:
 
 def _env_config(policy, world_count: int, seed: int):
     """The policy's env config for simulating clips from frame 0. A clip fails when its mean body error passes
-    ``max_mpjpe_m``; the per-body bound ``max_body_error_m`` only ends training episodes (PHC likewise trains
-    with a bound on the worst body and evaluates with one on the mean)."""
+    ``max_mpjpe_m``; the per-body bound ``max_body_error_m`` and the judging about the root ``max_root_drift_m`` only
+    end training episodes (PHC likewise trains with a bound on the worst body and evaluates with one on the mean)."""
     return dataclasses.replace(policy.env_config, world_count=int(world_count), auto_reset=False, hard_negative=False,
-                               random_start=False, max_body_error_m=None, seed=int(seed) % 200_000)
+                               random_start=False, max_body_error_m=None, max_root_drift_m=None, seed=int(seed) % 200_000)
 
 
 def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, progress=None) -> list[SimulatedClip]:

@@ -108,6 +108,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.number("action_scale", 0, low_open=True)
     c.number("max_mpjpe_m", 0, low_open=True)
     c.number("max_body_error_m", 0, low_open=True, optional=True)
+    c.number("max_root_drift_m", 0, low_open=True, optional=True)
     c.number("max_body_speed", 0, low_open=True)
     c.number("max_body_angvel", 0, low_open=True)
     c.number("reset_max_hinge_rate", 0, low_open=True)

@@ -48,6 +48,13 @@ class EnvConfig:
     mean's 0.5 m a half-fallen humanoid runs on; a bound on the worst body ends such episodes sooner (PHC trains with
     0.25 m on the worst body; untested on a GPU, no gain on one walk on CPU). Training episodes only: refine and
     training's evaluation judge failure by ``max_mpjpe_m`` alone"""
+    max_root_drift_m: float | None = None
+    """when set, training episodes judge the mean error about the root instead (metres): an episode ends when the pose
+    error (mean over bodies of each body's offset from the pelvis against the reference's) exceeds ``max_mpjpe_m`` or
+    the pelvis is farther than this from the reference's; none: the paper's rule, the mean body position error. For
+    references that float and glide (generated dance clips move their pelvis at 1 m/s with the feet off the floor), so
+    that a humanoid that must walk to travel is not ended for falling behind while its pose still follows. Untested on
+    a GPU. Training episodes only, like ``max_body_error_m``: refine and training's evaluation keep the paper's rule"""
     max_body_speed: float = 50.0
     """a world with a body centre of mass faster than this (m/s) has exploded: it is terminated like a non-finite state.
     Such worlds (finite but absurd velocities) otherwise stay alive while their positions are near the reference and
@@ -456,7 +463,8 @@ class ImitationEnv:
             (w.model.joint_target_ke, w.model.joint_target_kd, cfg.k_rot, cfg.k_pos, cfg.k_vel, cfg.k_angvel),
             cfg.max_mpjpe_m, (self._terms, self._mpjpe, self._terminated, self._truncated), device=d,
             max_speed=cfg.max_body_speed, max_angvel=cfg.max_body_angvel,
-            max_body_error=1.0e30 if cfg.max_body_error_m is None else cfg.max_body_error_m)
+            max_body_error=1.0e30 if cfg.max_body_error_m is None else cfg.max_body_error_m,
+            max_root_drift=0.0 if cfg.max_root_drift_m is None else cfg.max_root_drift_m)
         wp.launch(env_ops.combine_reward_kernel, dim=n,
                   inputs=[self._terms, self._term_weights, self._terminated, self._truncated,
                           imitation.REWARD_TERMS.index("energy"), float(cfg.energy_clip_w), int(cfg.energy_grace_steps)],
