@@ -111,7 +111,7 @@ HEADER = ["worlds", "raw steps/s", "env steps/s", "env overhead", "env standing 
           "raw GiB", "env GiB", "raw rows / its", "env rows / its", "standing rows / its"]
 
 
-def _rows_and_iterations(result: dict) -> str:
+def rows_and_iterations(result: dict) -> str:
     """Mean constraint rows per world and solver iterations of a run (its physics workload)."""
     load = result.get("solver_load") or {}
     return f"{load['constraint_rows_mean']:.1f} / {load['solver_iterations_mean']:.2f}" if load else "-"
@@ -188,7 +188,7 @@ def main() -> int:
         rows.append([n, raw["steps_per_s"], env["steps_per_s"], f"{100 * (ratio - 1):.1f}%",
                      stand["steps_per_s"], f"{100 * (stand_ratio - 1):.1f}%",
                      raw["memory_gib"] if raw["memory_gib"] is not None else "-", env["memory_gib"] if env["memory_gib"] is not None else "-",
-                     _rows_and_iterations(raw), _rows_and_iterations(env), _rows_and_iterations(stand)])
+                     rows_and_iterations(raw), rows_and_iterations(env), rows_and_iterations(stand)])
         print(format_table(HEADER, rows[-1:]), flush=True)
     print()
     print(format_table(HEADER, rows))

@@ -35,6 +35,16 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import environment, format_table, write_result  # noqa: E402
 from _solver_load import SolverLoad  # noqa: E402
+from env_throughput import bench_env, rows_and_iterations  # noqa: E402
+
+
+def _timed_call(sync, fn, *args):
+    """(fn(*args), wall seconds of the call with the device synchronised before and after)."""
+    sync()
+    t0 = time.perf_counter()
+    out = fn(*args)
+    sync()
+    return out, time.perf_counter() - t0
 
 
 class TimedEnv:
@@ -50,11 +60,8 @@ class TimedEnv:
         return getattr(self._env, name)
 
     def step(self, actions=None):
-        self._sync()
-        t0 = time.perf_counter()
-        out = self._env.step(actions)
-        self._sync()
-        self.seconds += time.perf_counter() - t0
+        out, seconds = _timed_call(self._sync, self._env.step, actions)
+        self.seconds += seconds
         self.load.sample()
         return out
 
@@ -67,40 +74,47 @@ class TimedReward:
         self.seconds = 0.0
 
     def __call__(self, obs_before, obs_after, done):
-        self._sync()
-        t0 = time.perf_counter()
-        out = self._fn(obs_before, obs_after, done)
-        self._sync()
-        self.seconds += time.perf_counter() - t0
+        out, seconds = _timed_call(self._sync, self._fn, obs_before, obs_after, done)
+        self.seconds += seconds
         return out
 
 
-def build(args, policy, timed: bool):
-    """(runner, env, timers, sync) as ``morph-warp train --init`` builds them: ``timers`` is (TimedEnv, TimedReward)
-    or None, ``sync()`` waits for the device. The VAE is trained for ``--vae-epochs`` only: its size, not its fit,
-    sets the prior reward's cost."""
+def training_inputs(args, policy):
+    """(reference, vae): the ``--motions`` clips preprocessed as training does, and a Motion VAE trained on them for
+    ``--vae-epochs`` only (its size, not its fit, sets the prior reward's cost); built once, shared by every part."""
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.pipeline.config_dicts import config_from_dict
+    from morph_warp.pipeline.train import load_motions
+    from morph_warp.prior import train_vae
+    from morph_warp.prior.train import VAEConfig
+    from morph_warp.sim.features import reference_feature_deltas
+    from morph_warp.sim.reference import build_reference
+
+    clips = load_motions(expand_inputs(args.motions), max_tilt_deg=policy.max_tilt_deg)
+    reference = build_reference(clips, policy.env_config.control_hz)
+    vae_cfg = dataclasses.replace(config_from_dict(VAEConfig, policy.config.get("vae")), epochs=args.vae_epochs, min_steps=0)
+    vae, _ = train_vae(reference_feature_deltas(reference), vae_cfg, device=args.device, seed=0)
+    return reference, vae
+
+
+def build(args, policy, reference, vae, timed: bool):
+    """(runner, env, timers) as ``morph-warp train --init`` builds them: ``timers`` is (TimedEnv, TimedReward) or
+    None."""
     import torch
 
-    from morph_warp.cli.common import expand_inputs
-    from morph_warp.pipeline.train import load_motions
-    from morph_warp.prior import PriorReward, train_vae
-    from morph_warp.prior.train import VAEConfig
     from morph_warp.pipeline.config_dicts import config_from_dict
+    from morph_warp.prior import PriorReward
     from morph_warp.rl.config import PPOConfig
     from morph_warp.rl.runner import OnPolicyRunner
     from morph_warp.sim.env import ImitationEnv
-    from morph_warp.sim.features import pose_feature_slice, reference_feature_deltas
-    from morph_warp.sim.reference import build_reference
+    from morph_warp.sim.features import pose_feature_slice
 
     env_cfg = dataclasses.replace(policy.env_config, world_count=args.worlds, seed=0, auto_reset=True)
-    reference = build_reference(load_motions(expand_inputs(args.motions), max_tilt_deg=policy.max_tilt_deg), env_cfg.control_hz)
-    vae_cfg = dataclasses.replace(config_from_dict(VAEConfig, policy.config.get("vae")), epochs=args.vae_epochs, min_steps=0)
-    vae, _ = train_vae(reference_feature_deltas(reference), vae_cfg, device=args.device, seed=0)
     env = ImitationEnv(reference, env_cfg, device=args.device)
     prior = PriorReward(vae, pose_feature_slice(env.body_count))
-    sync = (lambda: torch.cuda.synchronize(env.obs.device)) if env.obs.device.type == "cuda" else (lambda: None)
     timers = None
     if timed:
+        sync = (lambda: torch.cuda.synchronize(env.obs.device)) if env.obs.device.type == "cuda" else (lambda: None)
         timers = (TimedEnv(env, sync, SolverLoad(env.worlds.solver, policy_steps(policy))), TimedReward(prior, sync))
         env_for_runner, prior = timers
     else:
@@ -112,7 +126,7 @@ def build(args, policy, timed: bool):
     runner.actor_critic.actor.load_state_dict(policy.actor_critic.actor.state_dict())
     if runner.normalizer is not None and policy.normalizer is not None:
         runner.normalizer.load_state_dict(policy.normalizer.state_dict())
-    return runner, env, timers, sync
+    return runner, env, timers
 
 
 def policy_steps(policy) -> int:
@@ -120,9 +134,9 @@ def policy_steps(policy) -> int:
     return int(policy.config.get("ppo", {}).get("steps_per_env", 32))
 
 
-def run_train(args, policy, timed: bool) -> dict:
+def run_train(args, policy, reference, vae, timed: bool) -> dict:
     """Part 1 (``timed`` False) or 2: means over ``--iterations`` iterations after one warm-up."""
-    runner, env, timers, _ = build(args, policy, timed)
+    runner, env, timers = build(args, policy, reference, vae, timed)
     runner.run_iteration()  # warm-up: graph capture, kernel loads, allocator
     if timers:  # count the timed iterations only
         timers[0].seconds = timers[1].seconds = 0.0
@@ -144,37 +158,13 @@ def run_train(args, policy, timed: bool) -> dict:
     return out
 
 
-def run_env_only(args, policy) -> dict:
-    """Part 3: the training env stepped with random actions, no learner."""
-    import torch
-
-    runner, env, _, sync = build(args, policy, timed=False)
-    del runner
-    env.reset()
-    gen = torch.Generator(device=env.actions.device).manual_seed(0)
-    actions = torch.empty_like(env.actions)
-    load = SolverLoad(env.worlds.solver, args.env_steps)
-
-    def step():
-        actions.uniform_(-1.0, 1.0, generator=gen)
-        env.step(actions)
-
-    step()
-    sync()
-    t0 = time.perf_counter()
-    for _ in range(args.env_steps):
-        step()
-        load.sample()
-    sync()
-    seconds = time.perf_counter() - t0
-    out = {"steps_per_s": args.worlds * args.env_steps / seconds, "solver_load": load.summary(),
-           "clips": int(env.reference.clip_count)}
+def run_env_only(args, policy, reference) -> dict:
+    """Part 3: the training env (the policy's settings) stepped with random actions, no learner: the env-only
+    benchmark's ``bench_env`` on the training clips."""
+    settings = {k: v for k, v in dataclasses.asdict(policy.env_config).items() if k not in ("world_count", "seed")}
+    out = bench_env(args.worlds, args.device, args.env_steps, reference, **{**settings, "auto_reset": True})
+    gc.collect()
     return out
-
-
-def _load_text(result: dict) -> str:
-    load = result.get("solver_load") or {}
-    return f"{load['constraint_rows_mean']:.1f} / {load['solver_iterations_mean']:.2f}" if load else "-"
 
 
 def main() -> int:
@@ -200,9 +190,10 @@ def main() -> int:
     checkpoint = args.checkpoint or bundled_checkpoint()
     policy = load_policy(checkpoint, device=args.device)
 
-    train = run_train(args, policy, timed=False)
-    timed = run_train(args, policy, timed=True)
-    env_only = run_env_only(args, policy)
+    reference, vae = training_inputs(args, policy)
+    train = run_train(args, policy, reference, vae, timed=False)
+    timed = run_train(args, policy, reference, vae, timed=True)
+    env_only = run_env_only(args, policy, reference)
 
     steps = args.worlds * policy_steps(policy)
     it_timed = timed["collect_s"] + timed["update_s"]
@@ -210,20 +201,20 @@ def main() -> int:
     rows = [["train (as training runs)", train["collect_s"] + train["update_s"], "-", train["steps_per_s"], "-"],
             ["  collection", train["collect_s"], "-", steps / train["collect_s"], "-"],
             ["  PPO update", train["update_s"], "-", "-", "-"],
-            ["train, timed parts", it_timed, "100%", steps / it_timed, _load_text(timed)],
+            ["train, timed parts", it_timed, "100%", steps / it_timed, rows_and_iterations(timed)],
             ["  env.step (policy actions)", timed["env_step_s"], f"{100 * timed['env_step_s'] / it_timed:.1f}%",
-             steps / timed["env_step_s"], _load_text(timed)],
+             steps / timed["env_step_s"], rows_and_iterations(timed)],
             ["  prior reward", timed["prior_s"], f"{100 * timed['prior_s'] / it_timed:.1f}%", "-", "-"],
             ["  rest of collection", timed["rest_of_collect_s"], f"{100 * timed['rest_of_collect_s'] / it_timed:.1f}%", "-", "-"],
             ["  PPO update", timed["update_s"], f"{100 * timed['update_s'] / it_timed:.1f}%", "-", "-"],
-            ["env only, random actions", steps / env_only["steps_per_s"], "-", env_only["steps_per_s"], _load_text(env_only)]]
+            ["env only, random actions", steps / env_only["steps_per_s"], "-", env_only["steps_per_s"], rows_and_iterations(env_only)]]
     print(format_table(header, rows))
     ratio = train["steps_per_s"] / env_only["steps_per_s"]
     like = train["steps_per_s"] / (steps / timed["env_step_s"])
     print(f"training / env-only (random actions): {ratio:.3f}; training / env.step under the policy: {like:.3f}")
     payload = {"benchmark": "train_breakdown", **environment(args.device), "checkpoint": Path(checkpoint).name,
                "worlds": args.worlds, "iterations": args.iterations, "steps_per_iteration": steps,
-               "clips": env_only["clips"], "train": train, "train_timed": timed, "env_only_random": env_only,
+               "clips": int(reference.clip_count), "train": train, "train_timed": timed, "env_only_random": env_only,
                "train_over_env_only": ratio, "train_over_env_step_under_policy": like}
     print("wrote", write_result(args.name, payload))
     return 0
