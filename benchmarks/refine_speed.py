@@ -4,8 +4,9 @@ clips on one H100).
     python benchmarks/refine_speed.py --checkpoint assets/default_policy.pt --device cuda --count 1000 --batch 1000
 
 Generates ``--count`` procedural clips of ``--seconds`` (``--artifacts random``, the code path of
-`morph-warp generate`) into a temporary directory, reads them back, refines a few first (kernel
-compile and graph capture are not timed), then refines all of them in one call of
+`morph-warp generate`) into a temporary directory, reads them back, refines a few first in an env of the timed
+call's world count (kernel compiles and module loads are not timed; the timed call's env still captures its own
+graph in its first step, which the simulate stage's parts show), then refines all of them in one call of
 ``pipeline.refine.refine_motions`` with ``--batch`` parallel worlds and times its stages: prepare
 (preprocess + input metrics, CPU), env build, simulate (physics + policy), metrics (resampling,
 MPJPE, selection, output metrics, CPU). Real-time factor = seconds of motion / wall seconds, for the
@@ -66,7 +67,12 @@ def main(argv=None) -> int:
         gen_s = time.perf_counter() - t0
         motions = read_inputs(sorted((Path(tmp) / "clips").glob("*.npz")))
     motion_s = sum(m.duration for m in motions)
-    refine_motions(motions[:8], policy, device=args.device, batch=8)  # compile, capture
+    # warm-up on 8 clips in an env of the timed call's world count: MuJoCo Warp compiles its broadphase kernel
+    # for every world count (Newton batches 4 of the geom arrays it reads by world), once per machine, and a user's
+    # refines after the first meet a warm kernel cache (benchmarks/RESULTS.md, "a kernel compiled per world count")
+    chunked = args.chunk_seconds < args.seconds
+    warm_worlds = args.batch if chunked else min(args.batch, len(motions))
+    refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)
     t0 = time.perf_counter()
     result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers,
                             chunk_s=args.chunk_seconds, chunk_overlap_s=args.chunk_overlap_seconds)
@@ -84,6 +90,14 @@ def main(argv=None) -> int:
     sim_factor, total_factor = motion_s / tm["simulate_s"], motion_s / wall
     print(f"simulation {sim_factor:,.0f}x real time, whole call {total_factor:,.0f}x "
           f"(target >= {TARGET_FACTOR:,.0f}x); IFR {summary.get('ifr')}")
+    parts = result.stats.get("simulate_parts") or {}
+    if parts:
+        loop_s = tm["simulate_s"] - sum(parts.get(k, 0.0) for k in ("start_s", "first_step_s", "download_s"))
+        parts = dict(parts, rest_s=loop_s, rest_ms_per_step=loop_s / max(1, parts["steps"] - 1) * 1e3)
+        print(_report.format_table(["refine's simulate stage", "seconds"], [
+            ["env.start_clips", parts["start_s"]], ["first step (graph capture on CUDA)", parts["first_step_s"]],
+            [f"the other {parts['steps'] - 1} steps ({parts['rest_ms_per_step']:.2f} ms each)", loop_s],
+            ["trajectory to the host, split into clips", parts["download_s"]]]))
     decomposition = step_decomposition(motions, policy, args.device, result.stats["worlds"], result.stats["units"],
                                        tm["simulate_s"]) if args.decompose else None
     _report.write_result(args.name, {
@@ -91,7 +105,7 @@ def main(argv=None) -> int:
         "batch": args.batch, "refine_workers": workers, "chunk_s": args.chunk_seconds,
         "chunk_overlap_s": args.chunk_overlap_seconds, "units": result.stats["units"], "worlds": result.stats["worlds"], "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
-        "summary": summary, "step_decomposition": decomposition})
+        "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition})
     return 0
 
 

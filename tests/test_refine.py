@@ -472,8 +472,13 @@ def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
     bounded = dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, max_body_error_m=1e-6,
                                                                             max_root_drift_m=1e-6))
     reference = build_reference([standing_motion(12)], 30.0)
-    free_sims, _ = simulate(reference, policy, device="cpu", batch=1, seed=0)
+    free_sims, info = simulate(reference, policy, device="cpu", batch=1, seed=0)
     bound_sims, _ = simulate(reference, bounded, device="cpu", batch=1, seed=0)
     assert not free_sims[0].failed and not bound_sims[0].failed
     assert free_sims[0].body_q.shape[0] == reference.clip_length[0] > 10
+    # the simulate stage's parts: every step after frame 0 run, the parts within the stage's wall time
+    parts = info["simulate_parts"]
+    assert parts["steps"] == reference.clip_length[0] - 1
+    assert min(parts["start_s"], parts["first_step_s"], parts["download_s"]) > 0
+    assert parts["start_s"] + parts["first_step_s"] + parts["download_s"] < info["simulate_s"]
     np.testing.assert_array_equal(bound_sims[0].body_q, free_sims[0].body_q)

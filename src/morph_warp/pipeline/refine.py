@@ -100,7 +100,8 @@ class RefineResult:
         stats: simulation sizes: ``worlds`` (parallel worlds of the env that ran), ``units`` (clips and
             chunks simulated), ``chunked_clips`` (clips cut into chunks), ``trajectory_frames`` (most
             body-transform frames held on the device at once, frames x worlds of a batch's buffer),
-            ``oom_retries`` (times the worlds were halved after running out of memory).
+            ``oom_retries`` (times the worlds were halved after running out of memory), ``simulate_parts``
+            (``start_s``, ``first_step_s``, ``download_s``, ``steps`` of the simulation in this process; see ``simulate``).
     """
 
     clips: list
@@ -202,11 +203,17 @@ def _env_config(policy, world_count: int, seed: int):
                                random_start=False, max_body_error_m=None, max_root_drift_m=None, seed=int(seed) % 200_000)
 
 
-def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, progress=None) -> list[SimulatedClip]:
+def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, progress=None,
+                    times: dict | None = None) -> list[SimulatedClip]:
     """Simulate worlds 0..count-1 on ``clips`` (the rest of the worlds repeat a clip and are ignored).
 
     Every ``_DONE_CHECK_EVERY`` steps the host checks which worlds are done (past their clip's end or
     failed): ``progress(newly_done)`` is told, and the batch stops once all are.
+
+    ``times``: optional dict that gets ``start_s`` (wall seconds of ``env.start_clips``, device synchronised),
+    ``first_step_s`` (wall seconds of the first policy step, device synchronised:
+    on CUDA the env's graph capture, and in a fresh process the loading of every kernel module) and ``download_s``
+    (the trajectory's copy to the host and its split into clips) added to it, and ``steps`` (policy steps run).
     """
     import torch
     import warp as wp
@@ -215,8 +222,13 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
     n, b = env.world_count, env.body_count
     lengths = ref.clip_length[clips].astype(np.int64)
     steps = int(lengths[:count].max())
+    t_start = time.perf_counter()
     obs = env.start_clips(clips)
     device = obs.device
+    if times is not None:
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        times["start_s"] = times.get("start_s", 0.0) + time.perf_counter() - t_start
     length_t = torch.as_tensor(lengths, device=device)
     real = torch.arange(n, device=device) < count
     fail_step = torch.full((n,), _NO_FAILURE, dtype=torch.int64, device=device)
@@ -227,8 +239,14 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
         mpjpe = torch.zeros((steps, n), dtype=torch.float32, device=device)
     last, reported = 0, 0
     for k in range(1, steps):
+        if k == 1 and times is not None:
+            t_first = time.perf_counter()
         actions = torch.nan_to_num(policy.act(obs), nan=0.0, posinf=0.0, neginf=0.0)
         obs, reward, _ = env.step(actions)
+        if k == 1 and times is not None:
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            times["first_step_s"] = times.get("first_step_s", 0.0) + time.perf_counter() - t_first
         body[k] = wp.to_torch(env.state.body_q).view(n, b, 7)
         if record:
             terms[k, :, :-1] = env.terms
@@ -246,6 +264,7 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
                 break
     if progress is not None and count > reported:
         progress(count - reported)
+    t_download = time.perf_counter()
     body_np = body[: last + 1].cpu().numpy()
     fail_np = fail_step.cpu().numpy()
     terms_np = terms[: last + 1].cpu().numpy() if record else None
@@ -262,6 +281,9 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
             terms=None if terms_np is None else terms_np[:kept, w].copy(),
             mpjpe_m=None if mpjpe_np is None else mpjpe_np[:kept, w].copy(),
         ))
+    if times is not None:
+        times["download_s"] = times.get("download_s", 0.0) + time.perf_counter() - t_download
+        times["steps"] = times.get("steps", 0) + last
     return out
 
 
@@ -336,7 +358,8 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         ``worlds`` (of the env), ``trajectory_frames`` (most frames x worlds of body transforms one
         batch held on the device), ``overflow_world_steps`` (world-steps whose solver constraint or
         contact capacity overflowed, over every world of the env: spare worlds and worlds held at their
-        clip's end count too)}).
+        clip's end count too), ``simulate_parts`` (in this process: ``start_s``, ``first_step_s``, ``download_s``
+        and ``steps`` summed over the batches, see :func:`_simulate_batch`; empty when the pool simulated)}).
 
     Raises:
         InputError: the checkpoint's policy does not fit the environment's observations or actions.
@@ -356,16 +379,17 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         results, overflow = _simulate_batches_in_pool(pool, reference, policy, device, worlds, batches, seed, record,
                                                       progress)
         return results, {"env_build_s": 0.0, "simulate_s": time.perf_counter() - t0, "worlds": worlds,
-                         "trajectory_frames": buffer_frames, "overflow_world_steps": overflow}
+                         "trajectory_frames": buffer_frames, "overflow_world_steps": overflow, "simulate_parts": {}}
     env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
     _check_policy_fits(env, policy)
     t1 = time.perf_counter()
     results: list[SimulatedClip] = []
+    times: dict = {}
     for ids in batches:
-        results += _simulate_batch(env, policy, _batch_clips(ids, worlds), len(ids), record, progress)
+        results += _simulate_batch(env, policy, _batch_clips(ids, worlds), len(ids), record, progress, times)
     t2 = time.perf_counter()
     return results, {"env_build_s": t1 - t0, "simulate_s": t2 - t1, "worlds": worlds, "trajectory_frames": buffer_frames,
-                     "overflow_world_steps": env.take_overflow_steps()}
+                     "overflow_world_steps": env.take_overflow_steps(), "simulate_parts": times}
 
 
 # ----------------------------------------------------------------------------------- selection, metrics
@@ -549,7 +573,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
              "overflow_world_steps": overflow,
-             "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries}
+             "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries,
+             "simulate_parts": dict(sim_info.get("simulate_parts", {}))}
     return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
                         timings=timings, stats=stats,
                         settings=run_settings(policy, device, batch, seed, tau_m, worlds, chunk_s, chunk_overlap_s))
