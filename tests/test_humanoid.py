@@ -294,6 +294,8 @@ def mjcf_reference(worlds, newton_mods):
 
 def test_compiled_mujoco_model_equals_add_mjcf(worlds, mjcf_reference):
     """SolverMuJoCo compiles our SMPL-order model and add_mjcf's model into the same MuJoCo model."""
+    from morph_warp.sim.humanoid import SHARED_COLLISION_FIELDS
+
     ours, theirs = worlds.solver.mjw_model, mjcf_reference[1].mjw_model
     fields = (
         "body_parentid", "body_pos", "body_mass", "body_inertia", "body_ipos", "jnt_type", "jnt_bodyid", "jnt_axis",
@@ -305,6 +307,9 @@ def test_compiled_mujoco_model_equals_add_mjcf(worlds, mjcf_reference):
         a, b = getattr(ours, name), getattr(theirs, name)
         a = a.numpy() if hasattr(a, "numpy") else np.asarray(a)
         b = b.numpy() if hasattr(b, "numpy") else np.asarray(b)
+        if name in SHARED_COLLISION_FIELDS:  # ours is one row that every world reads (share_identical_collision_rows)
+            assert a.shape[0] == 1
+            a = np.broadcast_to(a, b.shape)
         np.testing.assert_allclose(a, b, atol=1e-6, err_msg=name)
     assert ours.nbody == 25 and ours.nu == 69  # world + 24 bodies; one actuator per hinge
 
@@ -392,3 +397,27 @@ def test_velocity_targets_add_damping_towards_the_target_rate(worlds, newton_mod
     np.testing.assert_allclose(finals["zero rate"], finals["position"], atol=2e-4)
     moved = finals["rate"][:, 7:] - finals["zero rate"][:, 7:]
     assert np.mean(moved > 0) > 0.9, "a positive target rate pushes most hinges forward"
+
+
+def test_shared_collision_rows_simulate_as_the_per_world_copies(worlds, newton_mods):
+    """The model arrays that MuJoCo Warp's broadphase is compiled for by their leading size are one shared row
+    (so a new world count compiles no new kernel), and the worlds fall, collide and are driven exactly as with
+    SolverMuJoCo's one row per world: different targets in each world, bit for bit over 120 solver steps."""
+    from morph_warp.sim.humanoid import SHARED_COLLISION_FIELDS, build_humanoid_worlds
+
+    _, newton = newton_mods
+    copies = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", share_collision_rows=False)
+    for name in SHARED_COLLISION_FIELDS:
+        assert getattr(worlds.solver.mjw_model, name).shape[0] == 1
+        assert getattr(copies.solver.mjw_model, name).shape[0] == WORLDS
+    rng = np.random.default_rng(3)
+    q = np.tile(worlds.layout.rest_joint_q, (WORLDS, 1)).astype(np.float32)
+    q[:, 2] += 0.05  # dropped from 5 cm: the soles hit the floor
+    targets = q + np.concatenate([np.zeros((WORLDS, 7)), rng.normal(0.0, 0.4, (WORLDS, 69))], axis=1).astype(np.float32)
+    ends = []
+    for w in (worlds, copies):
+        control = w.model.control()
+        control.joint_target_q.assign(targets.reshape(-1))
+        ends.append(_run(w, _fresh_state(w, newton, q), control, 120).body_q.numpy())
+    assert np.abs(ends[0].reshape(WORLDS, 24, 7)[0] - ends[0].reshape(WORLDS, 24, 7)[1]).max() > 1e-3  # worlds differ
+    np.testing.assert_array_equal(ends[0], ends[1])

@@ -293,6 +293,37 @@ class HumanoidWorlds:
             self.state_0, self.state_1 = self.state_1, self.state_0
 
 
+SHARED_COLLISION_FIELDS = ("geom_aabb", "geom_rbound", "geom_margin", "geom_gap", "pair_margin", "pair_gap")
+"""MuJoCo Warp model arrays that SolverMuJoCo batches by world and MuJoCo Warp's NxN broadphase kernel is
+specialised on by their leading size (``collision_driver._nxn_broadphase``): with one row per world, every new
+world count compiles that kernel anew (5 s on a 2-core CPU, once per machine and world count;
+benchmarks/RESULTS.md). Shared rows keep it one kernel. (The pair arrays are empty: no explicit contact pairs.)"""
+
+
+def share_identical_collision_rows(solver, world_count: int) -> tuple[str, ...]:
+    """Give the solver one row of each :data:`SHARED_COLLISION_FIELDS` array for all worlds where every world's row is equal.
+
+    MuJoCo Warp reads a (1, ngeom, ...) model array as shared by every world, the layout of an unbatched model,
+    so the simulation is the same (``tests/test_humanoid.py`` checks it bit for bit). Valid while these shape
+    properties are not changed per world afterwards (``solver.notify_model_changed`` with shape flags would write
+    one row per world) and MuJoCo computes the contacts (SolverMuJoCo's Newton-contact path reads them by world);
+    this package does neither. Returns the fields replaced (none for one world or rows that differ)."""
+    m = solver.mjw_model
+    if world_count < 2 or not getattr(solver, "_use_mujoco_contacts", True):
+        return ()
+    shared = []
+    for name in SHARED_COLLISION_FIELDS:
+        arr = getattr(m, name, None)
+        if arr is None or arr.ndim < 2 or arr.shape[0] != world_count:
+            continue
+        rows = arr.numpy()
+        if not np.array_equal(rows, np.broadcast_to(rows[:1], rows.shape)):
+            continue
+        setattr(m, name, wp.array(rows[:1], dtype=arr.dtype, device=arr.device))
+        shared.append(name)
+    return tuple(shared)
+
+
 def build_humanoid_worlds(
     world_count: int,
     *,
@@ -302,6 +333,7 @@ def build_humanoid_worlds(
     solver_options: dict | None = None,
     floor_height_m: float = 0.0,
     velocity_targets: bool = False,
+    share_collision_rows: bool = True,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -317,6 +349,8 @@ def build_humanoid_worlds(
             :data:`DEFAULT_SOLVER_OPTIONS`.
         floor_height_m: height of the ground plane (metres); see ``EnvConfig.floor_height_m``.
         velocity_targets: see :func:`add_smpl_humanoid`.
+        share_collision_rows: replace the per-world copies of the arrays in :data:`SHARED_COLLISION_FIELDS` by one row
+            that every world reads (:func:`share_identical_collision_rows`); False keeps SolverMuJoCo's layout.
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -332,6 +366,8 @@ def build_humanoid_worlds(
         # solver against eval_fk and against add_mjcf's depth-first model of the same file).
         warnings.filterwarnings("ignore", message="Joint order is not in depth-first topological order")
         solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
+    if share_collision_rows:
+        share_identical_collision_rows(solver, world_count)
     state_0, state_1 = model.state(), model.state()
     control = model.control()
     rest = np.tile(layout.rest_joint_q.astype(np.float32), world_count)
