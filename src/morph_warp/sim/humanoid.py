@@ -301,7 +301,7 @@ benchmarks/RESULTS.md). Shared rows keep it one kernel. (The pair arrays are emp
 
 
 def share_identical_collision_rows(solver, world_count: int) -> tuple[str, ...]:
-    """Give the solver one row of each :data:`SHARED_COLLISION_FIELDS` array for all worlds where every world's row is equal.
+    """One row of each :data:`SHARED_COLLISION_FIELDS` array for all worlds, where every world's row is equal.
 
     MuJoCo Warp reads a (1, ngeom, ...) model array as shared by every world, the layout of an unbatched model,
     so the simulation is the same (``tests/test_humanoid.py`` checks it bit for bit). Valid while these shape
