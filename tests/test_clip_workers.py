@@ -85,3 +85,20 @@ def test_a_dead_worker_is_a_one_line_error():
     with clip_workers.ClipPool(2) as pool:
         with pytest.raises(InputError, match="worker process of 2 died"):
             pool.map(os.abort, [(), ()])
+
+
+def test_prepared_reference_arrays_travel_as_float32_and_join_to_the_same_reference():
+    """``prepare_input`` sends the reference arrays back from a worker as float32 (half the bytes to unpickle in the
+    parent); joined, they are bit for bit the reference that ``build_reference`` makes from the float64 arrays."""
+    from morph_warp.motion.preprocess import preprocess
+    from morph_warp.pipeline.refine import prepare_input
+    from morph_warp.sim.reference import FRAME_ARRAYS, build_reference, join_clips
+
+    clips = _clips(2)
+    done = [prepare_input(m, 10.0, 30.0) for m in clips]
+    assert all(part[k].dtype == np.float32 for _, part, _ in done for k in FRAME_ARRAYS)
+    joined = join_clips([part for _, part, _ in done], [pre.name for pre, _, _ in done], 30.0)
+    direct = build_reference([preprocess(m, max_tilt_deg=10.0)[0] for m in clips], 30.0)
+    for k in FRAME_ARRAYS:
+        np.testing.assert_array_equal(getattr(joined, k), getattr(direct, k))
+    np.testing.assert_array_equal(joined.clip_length, direct.clip_length)

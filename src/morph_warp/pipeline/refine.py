@@ -443,14 +443,19 @@ def _metrics_or_none(motion, device: str = "cpu", fk=None) -> dict | None:
 
 
 def prepare_input(motion, max_tilt_deg: float, control_hz: float, metric_device: str = "cpu"):
-    """(preprocessed motion, its reference arrays at ``control_hz`` (``sim.reference.prepare_clip``), input
-    metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``)."""
+    """(preprocessed motion, its reference arrays at ``control_hz`` (``sim.reference.prepare_clip``, as float32),
+    input metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``).
+
+    The reference arrays leave as float32, the precision ``sim.reference.join_clips`` keeps of them anyway (so the
+    reference is the same bit for bit): from a worker process they cross a pipe to the parent, which unpickles
+    every clip's alone, and in float64 a 10 s clip's were 1.1 MB (benchmarks/RESULTS.md)."""
     from morph_warp.metrics import motion_metrics
     from morph_warp.motion.preprocess import preprocess
     from morph_warp.sim import reference
 
     pre = preprocess(motion, max_tilt_deg=max_tilt_deg)[0]
-    return pre, reference.prepare_clip(pre, control_hz), motion_metrics(motion, device=metric_device)
+    parts = {k: v.astype(np.float32) for k, v in reference.prepare_clip(pre, control_hz).items()}
+    return pre, parts, motion_metrics(motion, device=metric_device)
 
 
 def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict,

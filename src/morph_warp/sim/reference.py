@@ -176,5 +176,5 @@ def join_clips(parts: list[dict], names, fps: float) -> ReferenceClips:
             raise ValueError(f"clip {name!r} is shorter than 2 frames at {fps} fps")
     lengths = np.array([p["body_pos"].shape[0] for p in parts], dtype=np.int32)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)
-    cat = {k: np.concatenate([p[k] for p in parts], 0).astype(np.float32) for k in parts[0]}
+    cat = {k: np.concatenate([p[k] for p in parts], 0).astype(np.float32, copy=False) for k in parts[0]}
     return ReferenceClips(**cat, clip_start=starts, clip_length=lengths, fps=float(fps), names=tuple(names))
