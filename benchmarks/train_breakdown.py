@@ -97,9 +97,9 @@ def training_inputs(args, policy):
     return reference, vae
 
 
-def build(args, policy, reference, vae, timed: bool):
+def build(args, policy, reference, vae, timed: bool, bf16: bool = False):
     """(runner, env, timers) as ``morph-warp train --init`` builds them: ``timers`` is (TimedEnv, TimedReward) or
-    None."""
+    None. ``bf16``: the networks' layers in bfloat16 (``PPOConfig.bf16``) instead of the checkpoint's setting."""
     import torch
 
     from morph_warp.pipeline.config_dicts import config_from_dict
@@ -121,6 +121,8 @@ def build(args, policy, reference, vae, timed: bool):
         env_for_runner = env
     w_prior = float(policy.config.get("w_prior", 0.1))
     ppo_cfg = config_from_dict(PPOConfig, policy.config.get("ppo"))
+    if bf16:
+        ppo_cfg = dataclasses.replace(ppo_cfg, bf16=True)
     torch.manual_seed(0)
     runner = OnPolicyRunner(env_for_runner, ppo_cfg, extra_rewards=[("prior", w_prior, prior)])
     runner.actor_critic.actor.load_state_dict(policy.actor_critic.actor.state_dict())
@@ -134,9 +136,9 @@ def policy_steps(policy) -> int:
     return int(policy.config.get("ppo", {}).get("steps_per_env", 32))
 
 
-def run_train(args, policy, reference, vae, timed: bool) -> dict:
-    """Part 1 (``timed`` False) or 2: means over ``--iterations`` iterations after one warm-up."""
-    runner, env, timers = build(args, policy, reference, vae, timed)
+def run_train(args, policy, reference, vae, timed: bool, bf16: bool = False) -> dict:
+    """Part 1 (``timed`` False) or 2: means over ``--iterations`` iterations after one warm-up (``bf16``: part 4)."""
+    runner, env, timers = build(args, policy, reference, vae, timed, bf16)
     runner.run_iteration()  # warm-up: graph capture, kernel loads, allocator
     if timers:  # count the timed iterations only
         timers[0].seconds = timers[1].seconds = 0.0
@@ -176,6 +178,8 @@ def main() -> int:
     p.add_argument("--iterations", type=int, default=5, help="timed training iterations per part (default 5)")
     p.add_argument("--env-steps", type=int, default=200, help="timed steps of the env-only part (default 200)")
     p.add_argument("--vae-epochs", type=int, default=1, help="Motion VAE epochs before timing (default 1)")
+    p.add_argument("--bf16", action="store_true",
+                   help="also time training with the networks' layers in bfloat16 (PPOConfig.bf16; CUDA only)")
     p.add_argument("--name", default="train_breakdown", help="results file benchmarks/results/NAME.json")
     args = p.parse_args()
 
@@ -194,6 +198,7 @@ def main() -> int:
     train = run_train(args, policy, reference, vae, timed=False)
     timed = run_train(args, policy, reference, vae, timed=True)
     env_only = run_env_only(args, policy, reference)
+    half = run_train(args, policy, reference, vae, timed=False, bf16=True) if args.bf16 else None
 
     steps = args.worlds * policy_steps(policy)
     it_timed = timed["collect_s"] + timed["update_s"]
@@ -208,14 +213,21 @@ def main() -> int:
             ["  rest of collection", timed["rest_of_collect_s"], f"{100 * timed['rest_of_collect_s'] / it_timed:.1f}%", "-", "-"],
             ["  PPO update", timed["update_s"], f"{100 * timed['update_s'] / it_timed:.1f}%", "-", "-"],
             ["env only, random actions", steps / env_only["steps_per_s"], "-", env_only["steps_per_s"], rows_and_iterations(env_only)]]
+    if half is not None:
+        rows += [["train, networks in bf16", half["collect_s"] + half["update_s"], "-", half["steps_per_s"], "-"],
+                 ["  collection", half["collect_s"], "-", steps / half["collect_s"], "-"],
+                 ["  PPO update", half["update_s"], "-", "-", "-"]]
     print(format_table(header, rows))
     ratio = train["steps_per_s"] / env_only["steps_per_s"]
     like = train["steps_per_s"] / (steps / timed["env_step_s"])
     print(f"training / env-only (random actions): {ratio:.3f}; training / env.step under the policy: {like:.3f}")
+    if half is not None:
+        print(f"training with bf16 networks / float32: {half['steps_per_s'] / train['steps_per_s']:.3f} "
+              f"(PPO update {half['update_s']:.3f} s against {train['update_s']:.3f})")
     payload = {"benchmark": "train_breakdown", **environment(args.device), "checkpoint": Path(checkpoint).name,
                "worlds": args.worlds, "iterations": args.iterations, "steps_per_iteration": steps,
                "clips": int(reference.clip_count), "train": train, "train_timed": timed, "env_only_random": env_only,
-               "train_over_env_only": ratio, "train_over_env_step_under_policy": like}
+               "train_over_env_only": ratio, "train_over_env_step_under_policy": like, "train_bf16": half}
     print("wrote", write_result(args.name, payload))
     return 0
 

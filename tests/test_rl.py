@@ -156,6 +156,33 @@ def test_actor_critic_shapes_and_fixed_std():
     assert "std" in dict(ac.named_buffers()) and all(p is not ac.std for p in ac.parameters())
 
 
+def test_bf16_networks_stay_float32_on_cpu():
+    """``bf16`` autocasts only CUDA inputs: on CPU the same weights give bit for bit the float32 outputs."""
+    torch.manual_seed(0)
+    plain = ActorCritic(5, 3, small_config())
+    half = ActorCritic(5, 3, small_config(bf16=True))
+    half.load_state_dict(plain.state_dict())
+    obs = torch.randn(8, 5)
+    torch.testing.assert_close(half.act_inference(obs), plain.act_inference(obs), rtol=0, atol=0)
+    torch.testing.assert_close(half.value(obs), plain.value(obs), rtol=0, atol=0)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_bf16_networks_on_cuda_give_float32_outputs_near_the_float32_ones():
+    """On CUDA the layers run in bfloat16: means and values come out float32, within bfloat16's precision of the
+    float32 networks, and a rollout's stored log-probabilities are recomputed exactly by the same networks."""
+    torch.manual_seed(0)
+    plain = ActorCritic(5, 3, small_config()).cuda()
+    half = ActorCritic(5, 3, small_config(bf16=True)).cuda()
+    half.load_state_dict(plain.state_dict())
+    obs = torch.randn(64, 5, device="cuda")
+    mean = half.act_inference(obs)
+    assert mean.dtype == torch.float32 and half.value(obs).dtype == torch.float32
+    torch.testing.assert_close(mean, plain.act_inference(obs), rtol=2e-2, atol=2e-3)
+    actions, logp = half.act(obs)
+    torch.testing.assert_close(half.distribution(obs).log_prob(actions).sum(-1), logp)
+
+
 def collect(env, ac, norm, cfg):
     """A plain rollout of ``cfg.steps_per_env`` steps into a new storage, with returns computed."""
     st = RolloutStorage(cfg.steps_per_env, env.world_count, env.observation_size, env.action_size, "cpu")

@@ -44,6 +44,12 @@ class PPOConfig:
     rate climbs from there and falls back (on a CPU walk at 0.03 the steps' mean was 9x the logged rate)"""
     normalize_obs: bool = True
     """normalise observations with running mean and variance (clipped to +-5 standard deviations)"""
+    bf16: bool = False
+    """on CUDA, run the actor's and critic's layers in bfloat16 (torch.autocast) wherever the networks run: collection,
+    update, evaluation and refine on a GPU. Their outputs, the losses and Adam stay float32, so the stored and the
+    recomputed log-probabilities of one rollout agree; on CPU the networks stay float32. Off: float32 (with TF32
+    matrix products where train's tf32 is on). For the PPO update's time (15% of an H200 iteration,
+    benchmarks/RESULTS.md); not yet measured on a GPU, nor its effect on learning"""
 
     def __post_init__(self):
         for name in ("steps_per_env", "epochs", "minibatches"):

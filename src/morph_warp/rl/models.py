@@ -33,19 +33,32 @@ class ActorCritic(nn.Module):
     """Policy N(mu(obs), diag(std^2)) with ``std`` a fixed buffer, and a state-value critic.
 
     Inputs are observations already normalised by the caller (``RunningNormalizer``), shape (N, obs_dim)
-    float32. Actions are (N, act_dim) float32 in the env's action units.
+    float32. Actions are (N, act_dim) float32 in the env's action units. With ``cfg.bf16`` the layers run in
+    bfloat16 on CUDA inputs (``torch.autocast``); the means and values come out float32 either way.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig):
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.bf16 = bool(getattr(cfg, "bf16", False))
         self.actor = mlp(self.obs_dim, cfg.actor_hidden, self.act_dim, out_gain=0.01)
         self.critic = mlp(self.obs_dim, cfg.critic_hidden, 1, out_gain=1.0)
         self.register_buffer("std", torch.full((self.act_dim,), float(cfg.action_std)))
 
+    def _run(self, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+        """``net(obs)`` as float32, its layers in bfloat16 where ``bf16`` is on and ``obs`` is on CUDA."""
+        if self.bf16 and obs.is_cuda:
+            with torch.autocast(device_type="cuda", dtype=torch.bfloat16):
+                return net(obs).float()
+        return net(obs)
+
+    def mean(self, obs: torch.Tensor) -> torch.Tensor:
+        """The policy mean (N, act_dim) float32 for ``obs`` (N, obs_dim)."""
+        return self._run(self.actor, obs)
+
     def distribution(self, obs: torch.Tensor) -> Normal:
         """The action distribution for ``obs`` (N, obs_dim): independent normals of mean (N, act_dim) and ``std``."""
-        mean = self.actor(obs)
+        mean = self.mean(obs)
         return Normal(mean, self.std.expand_as(mean), validate_args=False)
 
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -56,8 +69,8 @@ class ActorCritic(nn.Module):
 
     def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
         """The mean action (N, act_dim): the deterministic policy used after training."""
-        return self.actor(obs)
+        return self.mean(obs)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """State value (N,) of ``obs`` (N, obs_dim), in reward units (discounted return)."""
-        return self.critic(obs).squeeze(-1)
+        return self._run(self.critic, obs).squeeze(-1)
