@@ -93,10 +93,11 @@ def main(argv=None) -> int:
     parts = result.stats.get("simulate_parts") or {}
     if parts:
         loop_s = tm["simulate_s"] - sum(parts.get(k, 0.0) for k in ("start_s", "first_step_s", "download_s"))
-        parts = dict(parts, rest_s=loop_s, rest_ms_per_step=loop_s / max(1, parts["steps"] - 1) * 1e3)
+        later = parts["steps"] - parts["batches"]
+        parts = dict(parts, rest_s=loop_s, rest_ms_per_step=loop_s / max(1, later) * 1e3)
         print(_report.format_table(["refine's simulate stage", "seconds"], [
-            ["env.start_clips", parts["start_s"]], ["first step (graph capture on CUDA)", parts["first_step_s"]],
-            [f"the other {parts['steps'] - 1} steps ({parts['rest_ms_per_step']:.2f} ms each)", loop_s],
+            ["env.start_clips", parts["start_s"]], ["first step of each batch (graph capture on CUDA)", parts["first_step_s"]],
+            [f"the other {later} steps ({parts['rest_ms_per_step']:.2f} ms each)", loop_s],
             ["trajectory to the host, split into clips", parts["download_s"]]]))
     decomposition = step_decomposition(motions, policy, args.device, result.stats["worlds"], result.stats["units"],
                                        tm["simulate_s"]) if args.decompose else None

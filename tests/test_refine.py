@@ -478,7 +478,7 @@ def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
     assert free_sims[0].body_q.shape[0] == reference.clip_length[0] > 10
     # the simulate stage's parts: every step after frame 0 run, the parts within the stage's wall time
     parts = info["simulate_parts"]
-    assert parts["steps"] == reference.clip_length[0] - 1
+    assert parts["steps"] == reference.clip_length[0] - 1 and parts["batches"] == 1
     assert min(parts["start_s"], parts["first_step_s"], parts["download_s"]) > 0
     assert parts["start_s"] + parts["first_step_s"] + parts["download_s"] < info["simulate_s"]
     np.testing.assert_array_equal(bound_sims[0].body_q, free_sims[0].body_q)

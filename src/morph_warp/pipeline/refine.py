@@ -101,7 +101,8 @@ class RefineResult:
             chunks simulated), ``chunked_clips`` (clips cut into chunks), ``trajectory_frames`` (most
             body-transform frames held on the device at once, frames x worlds of a batch's buffer),
             ``oom_retries`` (times the worlds were halved after running out of memory), ``simulate_parts``
-            (``start_s``, ``first_step_s``, ``download_s``, ``steps`` of the simulation in this process; see ``simulate``).
+            (``start_s``, ``first_step_s``, ``download_s``, ``steps``, ``batches`` of the simulation in this process; see
+            ``simulate``).
     """
 
     clips: list
@@ -213,7 +214,8 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
     ``times``: optional dict that gets ``start_s`` (wall seconds of ``env.start_clips``, device synchronised),
     ``first_step_s`` (wall seconds of the first policy step, device synchronised:
     on CUDA the env's graph capture, and in a fresh process the loading of every kernel module) and ``download_s``
-    (the trajectory's copy to the host and its split into clips) added to it, and ``steps`` (policy steps run).
+    (the trajectory's copy to the host and its split into clips) added to it, ``steps`` (policy steps run) and
+    ``batches`` (1 a call).
     """
     import torch
     import warp as wp
@@ -284,6 +286,7 @@ def _simulate_batch(env, policy, clips: np.ndarray, count: int, record: bool, pr
     if times is not None:
         times["download_s"] = times.get("download_s", 0.0) + time.perf_counter() - t_download
         times["steps"] = times.get("steps", 0) + last
+        times["batches"] = times.get("batches", 0) + 1
     return out
 
 
@@ -358,8 +361,8 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         ``worlds`` (of the env), ``trajectory_frames`` (most frames x worlds of body transforms one
         batch held on the device), ``overflow_world_steps`` (world-steps whose solver constraint or
         contact capacity overflowed, over every world of the env: spare worlds and worlds held at their
-        clip's end count too), ``simulate_parts`` (in this process: ``start_s``, ``first_step_s``, ``download_s``
-        and ``steps`` summed over the batches, see :func:`_simulate_batch`; empty when the pool simulated)}).
+        clip's end count too), ``simulate_parts`` (in this process: ``start_s``, ``first_step_s``, ``download_s``,
+        ``steps`` and ``batches`` summed over the batches, see :func:`_simulate_batch`; empty when the pool simulated)}).
 
     Raises:
         InputError: the checkpoint's policy does not fit the environment's observations or actions.
