@@ -151,6 +151,7 @@ def validate_ppo_config(cfg, prefix: str = "ppo.") -> None:
     c.number("action_std", 0, low_open=True)
     c.number("desired_kl", 0, low_open=True, optional=True)
     c.boolean("normalize_obs")
+    c.boolean("bf16")
 
 
 def validate_vae_config(cfg, prefix: str = "vae.") -> None:
