@@ -67,9 +67,8 @@ def main(argv=None) -> int:
         gen_s = time.perf_counter() - t0
         motions = read_inputs(sorted((Path(tmp) / "clips").glob("*.npz")))
     motion_s = sum(m.duration for m in motions)
-    # warm-up on 8 clips in an env of the timed call's world count: MuJoCo Warp compiles its broadphase kernel
-    # for every world count (Newton batches 4 of the geom arrays it reads by world), once per machine, and a user's
-    # refines after the first meet a warm kernel cache (benchmarks/RESULTS.md, "a kernel compiled per world count")
+    # warm-up on 8 clips in an env of the timed call's world count, so that kernel loads and any compile that a world
+    # count could still bring (sim.humanoid.SHARED_COLLISION_FIELDS: before them, one per new count) are not timed
     chunked = args.chunk_seconds < args.seconds
     warm_worlds = args.batch if chunked else min(args.batch, len(motions))
     refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)

@@ -40,7 +40,7 @@ class ActorCritic(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig):
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.bf16 = bool(getattr(cfg, "bf16", False))
+        self.bf16 = bool(cfg.bf16)
         self.actor = mlp(self.obs_dim, cfg.actor_hidden, self.act_dim, out_gain=0.01)
         self.critic = mlp(self.obs_dim, cfg.critic_hidden, 1, out_gain=1.0)
         self.register_buffer("std", torch.full((self.act_dim,), float(cfg.action_std)))
