@@ -23,17 +23,18 @@
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
-# name, default gpu_sweep), WORK (scratch folder for clips and runs, default a new temporary folder), RESUME (1:
+# name, default gpu_sweep), PROC_COUNT (procedural training clips, default 32), WORK (scratch folder for clips
+# and runs, default a new temporary folder), RESUME (1:
 # continue the named arms' runs in WORK for MINUTES more, e.g. only the best one of a first call, at the whole device's
 # rate; the clips already in WORK are kept).
-# The training set is the shared clips plus 32 procedural clips (`morph-warp generate --count 32 --artifacts
-# random --clean-share 0.5 --seed 1`), as in the H100 sweeps of benchmarks/RESULTS.md.
+# The training set is the shared clips plus PROC_COUNT procedural clips (`morph-warp generate --count PROC_COUNT
+# --artifacts random --clean-share 0.5 --seed 1`; 32 as in the H100 sweeps of benchmarks/RESULTS.md).
 set -euo pipefail
 [ $# -ge 2 ] || { echo "usage: bash benchmarks/sweep_and_refine.sh DATA OUT [ARM ...]" >&2; exit 2; }
 DATA=$1 OUT=$2; shift 2
 ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
-RESUME=${RESUME:-0}
+RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
@@ -59,7 +60,7 @@ generate() {  # generate SET FLAGS...: the clips of SET in WORK/SET, unless a re
   [ "$RESUME" = 1 ] && [ -d "$WORK/$set/clips" ] && return 0
   morph-warp generate --out "$WORK/$set" "$@" --workers 4 > /dev/null
 }
-generate proc --count 32 --artifacts random --clean-share 0.5 --seed 1 &
+generate proc --count "$PROC_COUNT" --artifacts random --clean-share 0.5 --seed 1 &
 generate walks --count 8 --labels walk --artifacts none --seed 7 &
 if [ "$HELD" = 1 ]; then generate held --count 200 --artifacts random --clean-share 0.5 --seed 2 & fi
 wait
