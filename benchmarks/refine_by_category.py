@@ -1,0 +1,99 @@
+"""Which kinds of motion does a policy refine? Imitation selection per motion category of a procedural set.
+
+    python benchmarks/refine_by_category.py --manifest HELD/manifest.json \
+        --report bundled=refine_held_bundled.json --report new=refine_held.json --name refine_held_by_category
+
+``--manifest`` is the ``manifest.json`` that ``morph-warp generate`` writes beside its clips (clip name ->
+category); each ``--report`` is the ``--json`` report of a ``morph-warp refine`` of those clips (or of some of
+them), named for the table. Prints, per category and report, the clips accepted of those refined and the mean
+MPJPE of the accepted ones, and writes ``benchmarks/results/<--name>.json``. With ``--train-manifest`` (the
+training set's ``manifest.json``) a column counts each category's clips in training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _report  # noqa: E402
+
+
+def categories(manifest: dict) -> dict[str, str]:
+    """Clip name -> category of a ``morph-warp generate`` manifest."""
+    return {clip["name"]: clip["category"] for clip in manifest["clips"]}
+
+
+def by_category(report: dict, category_of: dict[str, str]) -> dict[str, dict]:
+    """Per category of ``category_of``: ``clips`` refined, ``accepted``, ``mpjpe_mm_accepted`` (mean, None when none
+    was accepted) of a refine report's clips. A clip the manifest does not name is a ValueError."""
+    rows: dict[str, dict] = collections.defaultdict(lambda: {"clips": 0, "accepted": 0, "_errors": []})
+    for clip in report["clips"]:
+        if clip["name"] not in category_of:
+            raise ValueError(f"clip {clip['name']!r} of the report is not in the manifest")
+        row = rows[category_of[clip["name"]]]
+        row["clips"] += 1
+        if clip["accepted"]:
+            row["accepted"] += 1
+            row["_errors"].append(float(clip["mpjpe_mm"]))
+    out = {}
+    for name, row in rows.items():
+        errors = row.pop("_errors")
+        out[name] = {**row, "mpjpe_mm_accepted": sum(errors) / len(errors) if errors else None}
+    return out
+
+
+def _named(value: str) -> tuple[str, Path]:
+    name, sep, path = value.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {value!r}")
+    return name, Path(path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--manifest", required=True, type=Path, help="manifest.json of the refined procedural clips")
+    ap.add_argument("--report", required=True, action="append", type=_named, metavar="NAME=PATH",
+                    help="a refine --json report of those clips, named for the table (repeatable)")
+    ap.add_argument("--train-manifest", type=Path, default=None,
+                    help="manifest.json of the procedural training clips: adds their count per category")
+    ap.add_argument("--name", default="refine_by_category", help="results file benchmarks/results/NAME.json")
+    args = ap.parse_args(argv)
+
+    category_of = categories(json.loads(args.manifest.read_text()))
+    tables = {name: by_category(json.loads(path.read_text()), category_of) for name, path in args.report}
+    trained = (collections.Counter(categories(json.loads(args.train_manifest.read_text())).values())
+               if args.train_manifest else None)
+    first = next(iter(tables.values()))
+    order = sorted(first, key=lambda c: (first[c]["accepted"] / first[c]["clips"], c))
+    header = ["category"] + (["in training"] if trained is not None else [])
+    for name in tables:
+        header += [f"{name} accepted", f"{name} MPJPE mm"]
+    rows = []
+    for cat in order + ["all"]:
+        row = [cat] + ([sum(trained.values()) if cat == "all" else trained.get(cat, 0)] if trained is not None else [])
+        for table in tables.values():
+            cells = list(table.values()) if cat == "all" else [table.get(cat, {"clips": 0, "accepted": 0})]
+            clips = sum(c["clips"] for c in cells)
+            accepted = sum(c["accepted"] for c in cells)
+            weighted = [c["mpjpe_mm_accepted"] * c["accepted"] for c in cells if c["accepted"]]
+            row += [f"{accepted}/{clips}", f"{sum(weighted) / accepted:.1f}" if accepted else "-"]
+        rows.append(row)
+    _report.print_table(header, rows)
+    _report.write_result(args.name, {
+        "reports": {name: str(path) for name, path in args.report},
+        "training_clips_per_category": dict(trained) if trained is not None else None,
+        "by_category": tables,
+        "environment": _report.environment("cpu"),
+    })
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
