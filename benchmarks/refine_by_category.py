@@ -71,7 +71,9 @@ def main(argv=None) -> int:
     trained = (collections.Counter(categories(json.loads(args.train_manifest.read_text())).values())
                if args.train_manifest else None)
     first = next(iter(tables.values()))
-    order = sorted(first, key=lambda c: (first[c]["accepted"] / first[c]["clips"], c))
+    every = set().union(*tables.values())
+    # the first report's weakest categories first; categories only the other reports have, last
+    order = sorted(every, key=lambda c: (first[c]["accepted"] / first[c]["clips"] if c in first else 2.0, c))
     header = ["category"] + (["in training"] if trained is not None else [])
     for name in tables:
         header += [f"{name} accepted", f"{name} MPJPE mm"]

@@ -48,3 +48,15 @@ def test_main_prints_every_report_and_the_overall_row(tmp_path, capsys, monkeypa
                                 "two", "MPJPE", "mm"]
     assert lines[-1].split() == ["all", "4", "1/2", "40.0", "2/2", "70.0"]
     assert written["t"]["by_category"]["two"]["run"]["accepted"] == 1
+
+
+def test_a_category_only_a_later_report_has_gets_its_own_row(tmp_path, capsys, monkeypatch):
+    (tmp_path / "m.json").write_text(json.dumps(MANIFEST))
+    (tmp_path / "one.json").write_text(json.dumps(_report({"c": True}, {"c": 40.0})))
+    (tmp_path / "two.json").write_text(json.dumps(_report({"a": True, "c": False}, {"a": 80.0, "c": 600.0})))
+    monkeypatch.setattr(R._report, "write_result", lambda name, payload: None)
+    R.main(["--manifest", str(tmp_path / "m.json"), "--report", f"one={tmp_path / 'one.json'}",
+            "--report", f"two={tmp_path / 'two.json'}"])
+    rows = {line.split()[0]: line.split()[1:] for line in capsys.readouterr().out.splitlines()[2:]}
+    assert rows["walk"] == ["1/1", "40.0", "0/1", "-"]
+    assert rows["run"] == ["0/0", "-", "1/1", "80.0"]
