@@ -52,13 +52,9 @@ class ActorCritic(nn.Module):
                 return net(obs).float()
         return net(obs)
 
-    def mean(self, obs: torch.Tensor) -> torch.Tensor:
-        """The policy mean (N, act_dim) float32 for ``obs`` (N, obs_dim)."""
-        return self._run(self.actor, obs)
-
     def distribution(self, obs: torch.Tensor) -> Normal:
         """The action distribution for ``obs`` (N, obs_dim): independent normals of mean (N, act_dim) and ``std``."""
-        mean = self.mean(obs)
+        mean = self.act_inference(obs)
         return Normal(mean, self.std.expand_as(mean), validate_args=False)
 
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -68,8 +64,8 @@ class ActorCritic(nn.Module):
         return actions, dist.log_prob(actions).sum(-1)
 
     def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
-        """The mean action (N, act_dim): the deterministic policy used after training."""
-        return self.mean(obs)
+        """The mean action (N, act_dim) float32: the deterministic policy used after training."""
+        return self._run(self.actor, obs)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """State value (N,) of ``obs`` (N, obs_dim), in reward units (discounted return)."""
