@@ -19,6 +19,8 @@
 #   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
 #          arm and then its init arm: its actor, normaliser, settings and last learning rate; a new critic learns
 #          alone first)
+#   initw4 init with --motion-weights 4 4 1 (the shared dance and text clips drawn 4 times as often as the
+#          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, about 47% with this)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
@@ -43,6 +45,7 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25"
                 [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference"
                 [init]="--init default --init-critic-iterations 20"
+                [initw4]="--init default --init-critic-iterations 20 --motion-weights 4 4 1"
                 [initrr]="--init default --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do

@@ -11,7 +11,8 @@ old per-iteration rescale, the mean at 0.71 of the largest, so about 4 clips wer
 The floor keeps mastered clips in the draw.
 
 Worlds that need a reset draw a clip with probability weight / sum(weights) (inverse CDF on the
-inclusive prefix sum) and a start frame uniformly in [0, length - 2], so at least one transition remains;
+inclusive prefix sum; with a per-clip ``scale``, e.g. training's ``--motion-weights``, weight * scale in place of
+weight) and a start frame uniformly in [0, length - 2], so at least one transition remains;
 with a first-frame share s, a draw starts at the clip's first frame with probability s instead (refine and
 training's evaluation simulate every clip from there). s = 1: every draw (no random start).
 """
@@ -60,6 +61,17 @@ def update_weights_kernel(
         weights[c] = wp.max((1.0 - smoothing) * weights[c] + smoothing * rate, floor)
     clip_ended[c] = 0
     clip_failed[c] = 0
+
+
+@wp.kernel
+def scale_weights_kernel(
+    weights: wp.array[float],
+    scale: wp.array[float],
+    # outputs
+    scaled: wp.array[float],
+):
+    c = wp.tid()
+    scaled[c] = weights[c] * scale[c]
 
 
 @wp.func
@@ -128,11 +140,12 @@ def update_weights(clip_ended, clip_failed, weights, smoothing: float = SMOOTHIN
 
 
 def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, frame, clip_last, random_start=True,
-                 first_frame_share: float = 0.0, device=None):
+                 first_frame_share: float = 0.0, scale=None, scaled=None, device=None):
     """Draw a clip and start frame for every world with ``need[w] != 0`` (see the module docstring).
 
     ``random_start`` False starts every draw at its clip's first frame; otherwise ``first_frame_share`` in [0, 1] of
-    the draws do."""
+    the draws do. ``scale`` (C,) float32, with its scratch array ``scaled`` (C,) float32: clips are drawn in
+    proportion to ``weights * scale`` (None: to ``weights``)."""
     n = need.shape[0]
     if not 0.0 <= first_frame_share <= 1.0:
         raise ValueError(f"first_frame_share must be in [0, 1], got {first_frame_share}")
@@ -141,6 +154,11 @@ def sample_clips(need, weights, cdf, clip_start, clip_length, seed, world_clip, 
             raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
     if not (weights.shape == cdf.shape == clip_start.shape == clip_length.shape):
         raise ValueError("weights, cdf, clip_start and clip_length must have the same shape (C,)")
+    if scale is not None:
+        if scaled is None or not (scale.shape == scaled.shape == weights.shape):
+            raise ValueError("scale and its scratch array scaled must both have the weights' shape (C,)")
+        wp.launch(scale_weights_kernel, dim=weights.shape[0], inputs=[weights, scale], outputs=[scaled], device=device)
+        weights = scaled
     wp.utils.array_scan(weights, cdf, inclusive=True)
     wp.launch(
         sample_clips_kernel,
@@ -167,9 +185,13 @@ def update_weights_numpy(ended, failed, weights, smoothing: float = SMOOTHING, f
     return np.where(ended > 0, moved, weights).astype(np.float32)
 
 
-def sample_clips_numpy(u_clip, u_frame, weights, clip_start, clip_length, u_first=None, first_share: float = 0.0):
+def sample_clips_numpy(u_clip, u_frame, weights, clip_start, clip_length, u_first=None, first_share: float = 0.0,
+                       scale=None):
     """The draw for given uniform numbers (u_clip, u_frame, u_first) in [0, 1) -> (clip, frame, clip_last);
-    ``u_first`` is read only for 0 < ``first_share`` < 1, as the kernel draws it."""
+    ``u_first`` is read only for 0 < ``first_share`` < 1, as the kernel draws it; ``scale`` (C,) multiplies the
+    weights (float32 products, as the kernel forms them)."""
+    if scale is not None:
+        weights = np.asarray(weights, np.float32) * np.asarray(scale, np.float32)
     cdf = np.cumsum(weights.astype(np.float64))
     c = np.searchsorted(cdf, u_clip * cdf[-1], side="right")
     c = np.minimum(c, len(weights) - 1)

@@ -82,6 +82,24 @@ def test_first_frame_share_starts_episodes_at_their_clip_start(env):
         env.config.first_frame_share = 0.0
 
 
+def test_clip_scale_weights_the_draws_and_is_checked(env):
+    """A scale of 1 : 1000 puts (nearly) every draw on the second clip; the fixture's unscaled env draws both."""
+    scaled = ImitationEnv(env.reference, EnvConfig(world_count=16, seed=2), device="cpu", clip_scale=[1.0, 1000.0])
+    counts = np.zeros(2)
+    for _ in range(5):
+        scaled.reset()
+        counts += np.bincount(scaled.world_clip.numpy(), minlength=2)
+    assert counts[1] >= 77, counts  # expected 0.08 of the 80 draws on clip 0; P(4 or more) < 1e-4
+    drawn = set()
+    for _ in range(6):
+        env.reset_worlds(np.ones(4, np.int32))
+        drawn |= set(env.world_clip.numpy().tolist())
+    assert drawn == {0, 1}
+    for bad in ([1.0], [1.0, 0.0], [1.0, np.nan]):
+        with pytest.raises(ValueError, match="clip_scale"):
+            ImitationEnv(env.reference, EnvConfig(world_count=2), device="cpu", clip_scale=bad)
+
+
 def test_standing_reference_is_held_and_a_jump_terminates():
     clips = [standing_clip(), standing_clip(jump_at=10)]
     e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=2, random_start=False, hard_negative=False), device="cpu")

@@ -47,12 +47,14 @@ def _uniforms(n, seed):
     return [a.numpy().astype(np.float64) for a in u]
 
 
-def _sample(need, seed, random_start, weights=WEIGHTS, sentinel=-5, first_frame_share=0.0):
+def _sample(need, seed, random_start, weights=WEIGHTS, sentinel=-5, first_frame_share=0.0, scale=None):
     n = len(need)
     out = [wp.full(n, sentinel, dtype=wp.int32, device=DEV) for _ in range(3)]
     cdf = wp.zeros(len(weights), dtype=wp.float32, device=DEV)
+    scaled = None if scale is None else wp.zeros(len(weights), dtype=wp.float32, device=DEV)
     K.sample_clips(_i32(need), _f32(weights), cdf, _i32(STARTS), _i32(LENGTHS), _i32([seed]), *out,
-                   random_start=random_start, first_frame_share=first_frame_share, device=DEV)
+                   random_start=random_start, first_frame_share=first_frame_share,
+                   scale=None if scale is None else _f32(scale), scaled=scaled, device=DEV)
     return cdf.numpy(), *(a.numpy() for a in out)
 
 
@@ -240,3 +242,46 @@ def test_first_frame_share_frequency_and_bounds():
     for bad in (-0.1, 1.5):
         with pytest.raises(ValueError, match="first_frame_share"):
             _sample(np.ones(4, np.int32), 1, random_start=True, first_frame_share=bad)
+
+
+# ------------------------------------------------------------------ per-clip scale (train's --motion-weights)
+
+
+def test_scaled_draws_match_numpy_on_random_weights_and_scales():
+    rng = np.random.default_rng(8)
+    n, seed = 500, 19
+    weights = rng.uniform(0.02, 1.0, len(WEIGHTS)).astype(np.float32)
+    scale = rng.uniform(0.1, 8.0, len(WEIGHTS)).astype(np.float32)
+    cdf, clip, frame, last = _sample(np.ones(n, np.int32), seed, random_start=True, weights=weights, scale=scale,
+                                     first_frame_share=0.3)
+    np.testing.assert_allclose(cdf, np.cumsum(weights.astype(np.float64) * scale), rtol=1e-6)
+    u_clip, u_frame, u_first = _uniforms(n, seed)
+    e_clip, e_frame, e_last = K.sample_clips_numpy(u_clip, u_frame, weights, STARTS, LENGTHS, u_first=u_first,
+                                                   first_share=0.3, scale=scale)
+    np.testing.assert_array_equal(clip, e_clip)
+    np.testing.assert_array_equal(frame, e_frame)
+    np.testing.assert_array_equal(last, e_last)
+    # a scale of ones draws exactly the unscaled clips
+    ones = _sample(np.ones(n, np.int32), seed, random_start=True, weights=weights, scale=np.ones(len(WEIGHTS)))
+    plain = _sample(np.ones(n, np.int32), seed, random_start=True, weights=weights)
+    np.testing.assert_array_equal(ones[1], plain[1])
+
+
+def test_scaled_draw_frequencies_follow_weight_times_scale():
+    n = 20000
+    scale = np.array([5.0, 4.0, 0.5, 3.0, 1.0, 2.0, 9.0], np.float32)  # zero-weight clips stay undrawn
+    _, clip, _, _ = _sample(np.ones(n, np.int32), 2024, random_start=True, scale=scale)
+    p = WEIGHTS * scale / (WEIGHTS * scale).sum()
+    freq = np.bincount(clip, minlength=len(WEIGHTS)) / n
+    assert np.all(freq[WEIGHTS == 0] == 0)
+    np.testing.assert_allclose(freq, p, atol=0.012)  # binomial sd <= 0.0035
+
+
+def test_scale_needs_its_scratch_array_of_the_same_shape():
+    out = [wp.zeros(2, dtype=wp.int32, device=DEV) for _ in range(3)]
+    args = (_i32([1, 1]), _f32(WEIGHTS), wp.zeros(len(WEIGHTS), dtype=wp.float32, device=DEV), _i32(STARTS),
+            _i32(LENGTHS), _i32([0]), *out)
+    with pytest.raises(ValueError, match="scratch"):
+        K.sample_clips(*args, scale=_f32(np.ones(len(WEIGHTS))), device=DEV)
+    with pytest.raises(ValueError, match="scratch"):
+        K.sample_clips(*args, scale=_f32(np.ones(3)), scaled=wp.zeros(3, dtype=wp.float32, device=DEV), device=DEV)

@@ -207,6 +207,31 @@ def test_init_trains_only_the_critic_first(first_run, tmp_path):
     assert _history(d)[0]["approx_kl"] == 0.0
 
 
+def test_motion_weights_scale_the_draws_per_path_and_are_saved(tmp_path):
+    d = tmp_path / "run"
+    code, text = _train("--motions", SAMPLE, SAMPLE, "--motion-weights", "3", "1", "--out", str(d), "--iterations", "0",
+                        *TINY)
+    assert code == 0, text
+    assert "clip draws scaled by --motion-weights: 3 x 1 clips, 1 x 1 clips" in text
+    assert _load(d / "checkpoint.pt")["config"]["motion_weights"] == [3.0, 1.0]
+
+
+def test_motion_weights_follow_each_path_into_its_directory(tmp_path):
+    from morph_warp.cli.train_cmd import expand_weighted_motions
+    from morph_warp.pipeline.train import clip_sampling_scale
+
+    folder = tmp_path / "set"
+    folder.mkdir()
+    for name in ("a.npy", "b.npy"):
+        shutil.copy(SAMPLE, folder / name)
+    got = expand_weighted_motions([str(folder), SAMPLE], [2.0, 0.5])
+    assert got == {"motions": [str(folder / "a.npy"), str(folder / "b.npy"), SAMPLE], "motion_weights": [2.0, 2.0, 0.5]}
+    assert expand_weighted_motions([str(folder)]) == {"motions": [str(folder / "a.npy"), str(folder / "b.npy")]}
+    # clips map to their file's weight; equal weights (or none) are the unscaled draw
+    np.testing.assert_array_equal(clip_sampling_scale([2.0, 0.5], [0, 0, 1, 1, 1]), [2.0, 2.0, 0.5, 0.5, 0.5])
+    assert clip_sampling_scale([], [0, 0]) is None and clip_sampling_scale([4.0, 4.0], [0, 1]) is None
+
+
 def test_init_default_is_the_bundled_policy(tmp_path):
     from morph_warp.pipeline.policy import bundled_checkpoint
 
@@ -438,6 +463,8 @@ def test_world_count_defaults_by_device_and_a_resumed_run_keeps_its_own(first_ru
     (["--motions", SAMPLE, "--iterations", "1", "--rerun", "x.mp4"], ".rrd"),
     (["--motions", SAMPLE, "--iterations", "1", "--env.gains", "soft"], "--env.gains"),
     (["--motions", SAMPLE, "--iterations", "1", "--init", "missing.pt"], "no such checkpoint file"),
+    (["--motions", SAMPLE, "--iterations", "1", "--motion-weights", "1", "2"], "one weight per --motions path"),
+    (["--motions", SAMPLE, "--iterations", "1", "--motion-weights", "0"], "finite numbers > 0"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, problem):
     out = tmp_path / "never"

@@ -132,6 +132,9 @@ def test_every_field_is_checked(base):
     (None, "minutes", 0.0, "--minutes"),
     (None, "fps", 0.0, "--fps"),
     (None, "max_tilt_deg", 200.0, "--max-tilt-deg"),
+    (None, "motion_weights", (0.0,), "--motion-weights"),
+    (None, "motion_weights", (1.0, 2.0), "--motion-weights"),  # two weights for one path
+    (None, "motion_weights", (True,), "--motion-weights"),
     ("env", "control_hz", 7.0, "--env.physics-hz"),
     ("ppo", "epochs", 0, "--ppo.epochs"),
     ("vae", "latent_dim", 0, "--vae.latent-dim"),
@@ -143,6 +146,10 @@ def test_a_train_config_checks_its_own_fields_and_its_parts(part, field, value, 
     else:
         cfg = _with(cfg, **{part: _with(getattr(cfg, part), **{field: value})})
     assert _error(cfg).path == flag
+
+
+def test_one_positive_weight_per_motion_path_passes():
+    validate_config(TrainConfig(motions=("a.npy", "b.npy"), out="o", motion_weights=(8, 0.5)))
 
 
 def test_a_config_read_back_from_a_checkpoint_dict_is_checked():

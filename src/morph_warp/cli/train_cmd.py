@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 HELP = "train the physics imitation policy (PPO + Motion VAE prior) on motion files"
 
@@ -32,7 +33,8 @@ def _add_config_arguments(parser) -> None:
     from morph_warp.pipeline.train import WORLDS_DEFAULT_TEXT, TrainConfig
 
     parser.set_defaults(config_paths=add_dataclass_arguments(parser, TrainConfig, aliases=ALIASES, exclude=EXCLUDED,
-                                                             default_texts={"env.world_count": WORLDS_DEFAULT_TEXT}))
+                                                             default_texts={"env.world_count": WORLDS_DEFAULT_TEXT,
+                                                                            "motion_weights": "1 for every path"}))
 
 
 def add_parser(sub) -> None:
@@ -45,17 +47,38 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from morph_warp.cli.common import expand_inputs
     from morph_warp.cli.config_args import overrides_from_args
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.train import resolve_config, train
 
     init_warp()  # no Warp banner or module-load lines between the progress lines
     overrides = overrides_from_args(args, args.config_paths)
-    overrides["motions"] = [str(p) for p in expand_inputs(overrides["motions"])]
+    overrides.update(expand_weighted_motions(overrides["motions"], overrides.get("motion_weights")))
     cfg = resolve_config(overrides)
     result = train(cfg, log=lambda line: print(line, flush=True))
     if result["interrupted"]:
         print(f"morph-warp train: interrupted at iteration {result['iteration']}; checkpoint {result['checkpoint']}", flush=True)
         return 130
     return 0
+
+
+def expand_weighted_motions(paths, weights=None) -> dict:
+    """``{"motions": files}`` with each directory of ``paths`` expanded to its motion files, and with
+    ``--motion-weights`` given (one per path) ``"motion_weights"``: each path's weight repeated for its files.
+    InputError when the counts differ."""
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.errors import InputError
+
+    if not weights:
+        return {"motions": [str(p) for p in expand_inputs(paths)]}
+    if len(weights) != len(paths):
+        raise InputError("--motion-weights", f"give one weight per --motions path: {len(paths)} paths, {len(weights)} weights")
+    bad = [w for w in weights if not (math.isfinite(w) and w > 0)]
+    if bad:
+        raise InputError("--motion-weights", f"weights must be finite numbers > 0, got {bad[0]:g}")
+    files, per_file = [], []
+    for path, weight in zip(paths, weights):
+        found = [str(p) for p in expand_inputs([path])]
+        files += found
+        per_file += [weight] * len(found)
+    return {"motions": files, "motion_weights": per_file}

@@ -44,7 +44,7 @@ from morph_warp.rl.config import PPOConfig
 from morph_warp.sim.env import EnvConfig, saved_env_values
 
 # TrainConfig fields that describe this invocation, never taken from a resumed checkpoint
-RUN_FIELDS = ("motions", "out", "device", "iterations", "minutes", "resume", "init", "rerun", "format", "fps")
+RUN_FIELDS = ("motions", "motion_weights", "out", "device", "iterations", "minutes", "resume", "init", "rerun", "format", "fps")
 _INIT_AND_RESUME = "starts a new run; --resume continues one: give one of them"
 # Worlds of a new run without --worlds, by device kind (EnvConfig's own default, 16, suits tests, not training).
 # H100: the env's rate at 4,096 worlds is 84% of that at 8,192 with half the samples per update; 2-core CPU:
@@ -66,6 +66,11 @@ class TrainConfig:
     """motion files or directories (any supported format; directories are searched for .npy, .npz, .bvh)"""
     out: str = field(metadata={"metavar": "DIR"})
     """output directory: checkpoint.pt, checkpoint.prev.pt, history.jsonl, curves.png, metrics.json"""
+    motion_weights: tuple[float, ...] = field(default=(), metadata={"metavar": "W"})
+    """sampling weight of each --motions path, in order (one positive number per path; every clip of a directory gets
+    its weight): a clip is drawn for an episode in proportion to this weight times its hard-negative
+    weight. Keeps a small set's share of the draws beside a large one, e.g. --motions SHARED/ PROC/ --motion-weights 8 1.
+    Given anew with --motions at every invocation"""
     device: str = "cpu"
     """device of the simulation and the learning: cpu, cuda, cuda:N"""
     iterations: int | None = None
@@ -274,16 +279,41 @@ def load_motions(paths, format: str | None = None, fps: float | None = None, max
     Returns:
         list of preprocessed ``Motion`` clips. Raises InputError for unreadable files.
     """
+    return [clip for _, clip in load_motions_by_path(paths, format, fps, max_tilt_deg)]
+
+
+def load_motions_by_path(paths, format: str | None = None, fps: float | None = None,
+                         max_tilt_deg: float = 10.0) -> list[tuple[int, object]]:
+    """:func:`load_motions` as (index into ``paths`` of the file, clip) pairs, in the same order."""
     from morph_warp.motion.formats import read_motions
     from morph_warp.motion.preprocess import preprocess
 
     clips = []
-    for path in paths:
+    for i, path in enumerate(paths):
         for clip in read_motions(path, format=format, fps=fps):
-            clips.append(preprocess(clip, max_tilt_deg=max_tilt_deg)[0])
+            clips.append((i, preprocess(clip, max_tilt_deg=max_tilt_deg)[0]))
     if not clips:
         raise InputError("--motions", "the files hold no clips")
     return clips
+
+
+def clip_sampling_scale(motion_weights, sources) -> "np.ndarray | None":
+    """The env's ``clip_scale`` (C,) float32 from ``--motion-weights`` (one per --motions path) and each clip's path
+    index ``sources`` (C,); None when no weights are given or all are equal (the unscaled draw)."""
+    import numpy as np
+
+    weights = np.asarray(motion_weights, dtype=np.float32)
+    if weights.size == 0 or np.all(weights == weights[0]):
+        return None
+    return weights[np.asarray(sources, dtype=np.int64)]
+
+
+def _weight_shares(clip_scale) -> str:
+    """``8 x 14 clips, 1 x 256 clips`` (each weight and its clip count, largest weight first)."""
+    import numpy as np
+
+    values, counts = np.unique(clip_scale, return_counts=True)
+    return ", ".join(f"{v:g} x {n} clips" for v, n in sorted(zip(values.tolist(), counts.tolist()), reverse=True))
 
 
 def _json_safe(row: dict) -> dict:
@@ -435,7 +465,9 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             log = _quiet
     out = Path(cfg.out)
     checkpoint, checkpoint_path = _resume_checkpoint(out) if cfg.resume else (None, None)
-    motions = load_motions(cfg.motions, cfg.format, cfg.fps, cfg.max_tilt_deg)
+    indexed = load_motions_by_path(cfg.motions, cfg.format, cfg.fps, cfg.max_tilt_deg)
+    motions = [clip for _, clip in indexed]
+    clip_scale = clip_sampling_scale(cfg.motion_weights, [i for i, _ in indexed])
     try:
         reference = build_reference(motions, cfg.env.control_hz)
     except ValueError as err:
@@ -468,7 +500,9 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     # distinct sampling and noise streams for every (seed, resumed-at iteration)
     run_seed = cfg.seed + start_iteration
     env_cfg = dataclasses.replace(cfg.env, seed=(run_seed + ctx.rank) % 200_000, auto_reset=True)  # the runner needs resets
-    env = ImitationEnv(reference, env_cfg, device=cfg.device)
+    env = ImitationEnv(reference, env_cfg, device=cfg.device, clip_scale=clip_scale)
+    if clip_scale is not None:
+        log(f"clip draws scaled by --motion-weights: {_weight_shares(clip_scale)}")
     if checkpoint:
         saved = checkpoint["env"]
         if list(saved["clip_names"]) == list(reference.names):

@@ -181,6 +181,14 @@ def validate_train_config(cfg) -> None:
     c.number("w_prior", 0)
     c.number("fps", 0, low_open=True, optional=True)
     c.number("max_tilt_deg", 0, 180)
+    weights = c.value("motion_weights")
+    if isinstance(weights, (str, bytes)) or not isinstance(weights, (tuple, list)):
+        c.fail("motion_weights", f"must be a list of numbers, got {weights!r}")
+    for w in weights:
+        if isinstance(w, bool) or not isinstance(w, numbers.Real) or not (math.isfinite(float(w)) and w > 0):
+            c.fail("motion_weights", f"weights must be finite numbers > 0, got {w!r} in {tuple(weights)!r}")
+    if weights and len(weights) != len(c.value("motions")):
+        c.fail("motion_weights", f"give one weight per --motions path: {len(c.value('motions'))} paths, {len(weights)} weights")
     validate_env_config(cfg.env)
     validate_ppo_config(cfg.ppo)
     validate_vae_config(cfg.vae)

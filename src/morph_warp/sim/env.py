@@ -278,14 +278,21 @@ class ImitationEnv:
         episode_return (N,), episode_length (N,) int32 of each world's current episode (for a world
             done in the last step: of the episode that just ended);
         world_clip (N,) int32 clip index of each world; weights (C,) hard-negative weights.
+
+    ``clip_scale`` (optional, (C,) positive finite): fixed per-clip factors of the draw (training's
+    ``--motion-weights``): a resetting world draws a clip in proportion to its hard-negative weight times its factor.
     """
 
     term_names = imitation.REWARD_TERMS + (contact_slip.TERM,)
 
-    def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None):
+    def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None, clip_scale=None):
         self.config = cfg = config or EnvConfig()
         if abs(reference.fps - cfg.control_hz) > 1e-6:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
+        if clip_scale is not None:
+            clip_scale = np.asarray(clip_scale, dtype=np.float32)
+            if clip_scale.shape != (reference.clip_count,) or not (np.isfinite(clip_scale).all() and (clip_scale > 0).all()):
+                raise ValueError(f"clip_scale must be ({reference.clip_count},) positive finite factors")
         self.device = wp.get_device(device)
         if cfg.ground_reference:
             offsets = ground_offsets(reference, lowest_heights(reference, device=self.device), cfg.float_window_s)
@@ -325,6 +332,8 @@ class ImitationEnv:
         self.clip_length = arr(reference.clip_length, wp.int32)
         self._weights = wp.ones(c, dtype=wp.float32, device=d)
         self._cdf = wp.zeros(c, dtype=wp.float32, device=d)
+        self._clip_scale = None if clip_scale is None else arr(clip_scale, wp.float32)
+        self._scaled = None if clip_scale is None else wp.zeros(c, dtype=wp.float32, device=d)
         self._clip_ended = wp.zeros(c, dtype=wp.int32, device=d)
         self._clip_failed = wp.zeros(c, dtype=wp.int32, device=d)
         self._lower = arr(lay.hinge_lower, wp.float32)
@@ -411,7 +420,7 @@ class ImitationEnv:
         if sample:
             sampling.sample_clips(need, self._weights, self._cdf, self.clip_start, self.clip_length, self._seed,
                                   self._world_clip, self._frame, self._clip_last, self.config.random_start,
-                                  self.config.first_frame_share, device=d)
+                                  self.config.first_frame_share, scale=self._clip_scale, scaled=self._scaled, device=d)
         wp.launch(env_ops.reset_worlds_kernel, dim=self.world_count,
                   inputs=[need, self._frame, self.ref_q, self.ref_qd, self.ref_lift, self._root_com, lay.joint_coord_count, lay.joint_dof_count],
                   outputs=[w.state_0.joint_q, w.state_0.joint_qd, w.control.joint_target_q, self._world_mask,
