@@ -25,7 +25,8 @@
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
 # 2048), DEVICE (default cuda), HELD (1: also refine 200 held-out procedural clips; default 0), NAME (sweep
-# name, default gpu_sweep), PROC_COUNT (procedural training clips, default 32), WORK (scratch folder for clips
+# name, default gpu_sweep), PROC_COUNT (procedural training clips, default 32), BASELINE (1: also refine every set with
+# the bundled policy, OUT/refine_<set>_bundled.json, for a side-by-side on the same card; default 0), WORK (scratch folder for clips
 # and runs, default a new temporary folder), RESUME (1:
 # continue the named arms' runs in WORK for MINUTES more, e.g. only the best one of a first call, at the whole device's
 # rate; the clips already in WORK are kept).
@@ -36,7 +37,7 @@ set -euo pipefail
 DATA=$1 OUT=$2; shift 2
 ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
-RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32}
+RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
@@ -81,11 +82,16 @@ python3 "$HERE/../scripts/export_policy.py" "$WORK/runs/$BEST/checkpoint.pt" "$O
 cp "$WORK/runs/$BEST/history.jsonl" "$OUT/best_history.jsonl"
 [ -f "$WORK/runs/$BEST/curves.png" ] && cp "$WORK/runs/$BEST/curves.png" "$OUT/best_curves.png"
 
-refine() {  # refine SET_NAME INPUT...
+refine_with() {  # refine_with POLICY NAME INPUT...: OUT/refine_NAME.json (POLICY "bundled": the bundled policy)
+  local policy=$1 name=$2; shift 2
+  morph-warp refine "$@" "$WORK/refined_$name.npz" $([ "$policy" = bundled ] || echo --checkpoint "$policy") \
+    --device "$DEVICE" --batch 256 --json "$OUT/refine_$name.json" | tail -n 6
+  stage "refined $name"
+}
+refine() {  # refine SET_NAME INPUT...: with the best run's policy, and with BASELINE=1 the bundled one
   local set=$1; shift
-  morph-warp refine "$@" "$WORK/refined_$set.npz" --checkpoint "$OUT/best_policy.pt" --device "$DEVICE" \
-    --batch 256 --json "$OUT/refine_$set.json" | tail -n 6
-  stage "refined $set"
+  refine_with "$OUT/best_policy.pt" "$set" "$@"
+  if [ "$BASELINE" = 1 ]; then refine_with bundled "${set}_bundled" "$@"; fi
 }
 refine shared "$DATA/mdm_dance" "$DATA/mdm_text"
 refine walks "$WORK/walks/clips"
