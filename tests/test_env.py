@@ -147,6 +147,29 @@ def test_the_raised_floor_makes_a_resting_body_touch_z_0():
     assert raised - low == pytest.approx(EnvConfig().floor_height_m, abs=2e-4)
 
 
+def test_a_stiffer_contact_with_more_substeps_sinks_a_standing_body_less():
+    """On the plane at 0, zero residual actions: the default contact (t = 0.02 s at 120 Hz) lets the standing body sink
+    0.73 mm; t = 1/120 s at 240 Hz (--env.contact-timeconst-s 0.0083 --env.substeps 4), which MuJoCo does not
+    raise, 0.19 mm (measured 2026-12-22; 0.65 mm with the default contact at 240 Hz, 0.58 mm with t = 1/60 s at 120 Hz)."""
+    from morph_warp.motion.body_shapes import smpl_body_shapes
+    from morph_warp.motion.surface import lowest_height
+
+    depth = {}
+    for t, substeps in ((0.02, 2), (1.0 / 120.0, 4)):
+        e = ImitationEnv(build_reference([standing_clip()], 30.0),
+                         EnvConfig(world_count=1, auto_reset=False, floor_height_m=0.0, contact_timeconst_s=t,
+                                   substeps=substeps), device="cpu")
+        e.start_clips(np.zeros(1, np.int32))
+        heights = []
+        for _ in range(30):
+            e.step(torch.zeros(1, 69))
+            heights.append(lowest_height(smpl_body_shapes(), e.state.body_q.numpy().reshape(1, -1, 7))[0])
+        depth[t] = -float(np.mean(heights[-10:]))
+    soft, stiff = depth.values()
+    assert 0.0002 < soft < 0.003, f"default contact: {soft * 1000:.2f} mm deep"
+    assert 0.0 <= stiff < soft / 3, f"stiff contact: {stiff * 1000:.2f} mm deep, default {soft * 1000:.2f} mm"
+
+
 def test_pose_features_match_the_observation_slice(env):
     from morph_warp.sim.features import pose_feature_slice, pose_features_numpy
 

@@ -421,3 +421,19 @@ def test_shared_collision_rows_simulate_as_the_per_world_copies(worlds, newton_m
         ends.append(_run(w, _fresh_state(w, newton, q), control, 120).body_q.numpy())
     assert np.abs(ends[0].reshape(WORLDS, 24, 7)[0] - ends[0].reshape(WORLDS, 24, 7)[1]).max() > 1e-3  # worlds differ
     np.testing.assert_array_equal(ends[0], ends[1])
+
+
+def test_contact_timeconst_sets_every_contact_shape_and_its_solref(worlds):
+    """t gives every shape (the humanoid's and the plane's) ke = 1 / t^2, kd = 2 / t, which SolverMuJoCo reads as
+    solref (t, 1); without it the shapes keep Newton's defaults (ke 2500, kd 100: t = 0.02 s) exactly."""
+    from morph_warp.sim.humanoid import build_humanoid_worlds
+
+    stiff = build_humanoid_worlds(1, device="cpu", gains="phc", contact_timeconst_s=0.01)
+    np.testing.assert_allclose(stiff.model.shape_material_ke.numpy(), 1e4, rtol=1e-6)
+    np.testing.assert_allclose(stiff.model.shape_material_kd.numpy(), 200.0, rtol=1e-6)
+    solref = stiff.solver.mjw_model.geom_solref.numpy().reshape(-1, 2)
+    np.testing.assert_allclose(solref, np.tile([0.01, 1.0], (len(solref), 1)), rtol=1e-5)
+    np.testing.assert_array_equal(worlds.model.shape_material_ke.numpy(), 2500.0)
+    np.testing.assert_array_equal(worlds.model.shape_material_kd.numpy(), 100.0)
+    with pytest.raises(ValueError, match="contact_timeconst_s"):
+        build_humanoid_worlds(1, device="cpu", contact_timeconst_s=0.0)

@@ -122,6 +122,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.number("energy_clip_w", 0, low_open=True)
     c.integer("energy_grace_steps", 0)
     c.number("floor_height_m", -0.05, 0.05)
+    c.number("contact_timeconst_s", 0, low_open=True)
     c.number("float_window_s", 0)
     if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
         c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")

@@ -164,6 +164,14 @@ class EnvConfig:
     refined motion: with the first bundled policy (2026-12-14) on 200 held-out clips (CPU), accepted clips' Penetrate
     was 2.5 mm on the plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands
     1.8 mm above z = 0, within the metrics' 5 mm contact eps). 0 is the old floor"""
+    contact_timeconst_s: float = 0.02
+    """time constant of the contacts with the floor, seconds (MuJoCo solref (t, 1): every humanoid shape and the plane
+    get stiffness 1 / t^2 and damping 2 / t); smaller is stiffer. 0.02 is Newton's default (ke 2500, kd 100).
+    MuJoCo raises t to 2 solver steps (1/60 s at the default 60 Hz x 2), so a stiffer contact needs more --env.substeps.
+    Measured with the bundled policy on the 8 clean test walks (CPU, 2026-12-22): Penetrate 4.5 mm at 0.02, 3.4-3.6 mm
+    at 0.0167 and 0.01, 0.44 mm at 1/120 with --env.substeps 4 (but MPJPE 56 -> 71 mm, and 1 of 14 shared clips
+    accepted instead of 7): a policy trained at the default does not carry over to other contacts (see
+    benchmarks/RESULTS.md), so choose it before training"""
 
     @property
     def solver_steps_per_control(self) -> int:
@@ -177,7 +185,8 @@ class EnvConfig:
         return np.array([self.w_rot, self.w_pos, self.w_vel, self.w_angvel, self.w_energy, self.w_slip], np.float32)
 
 
-SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False, "velocity_feedforward": False}
+SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False, "velocity_feedforward": False,
+                         "contact_timeconst_s": 0.02}
 """values for the ``EnvConfig`` fields a saved config (a checkpoint's) lacks because it was written before they
 existed: what the env of the run that saved it did. Fresh configs take the field defaults."""
 
@@ -299,7 +308,8 @@ class ImitationEnv:
             reference = shifted_vertically(reference, offsets)
         self.reference = reference
         self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
-                                            floor_height_m=cfg.floor_height_m, velocity_targets=cfg.velocity_feedforward)
+                                            floor_height_m=cfg.floor_height_m, velocity_targets=cfg.velocity_feedforward,
+                                            contact_timeconst_s=cfg.contact_timeconst_s)
         # MuJoCo Warp prints a line per world and substep on a constraint/contact capacity overflow (thousands a
         # second in training); the env counts overflowed world-steps instead (take_overflow_steps)
         self.worlds.solver.mjw_model.opt.warn_overflow = 0

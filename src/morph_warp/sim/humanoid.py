@@ -334,6 +334,7 @@ def build_humanoid_worlds(
     floor_height_m: float = 0.0,
     velocity_targets: bool = False,
     share_collision_rows: bool = True,
+    contact_timeconst_s: float | None = None,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -351,12 +352,20 @@ def build_humanoid_worlds(
         velocity_targets: see :func:`add_smpl_humanoid`.
         share_collision_rows: replace the per-world copies of the arrays in :data:`SHARED_COLLISION_FIELDS` by one row
             that every world reads (:func:`share_identical_collision_rows`); False keeps SolverMuJoCo's layout.
+        contact_timeconst_s: time constant t of every contact shape (the humanoid's and the plane's), seconds: shape
+            stiffness ke = 1 / t^2 and damping kd = 2 / t, which SolverMuJoCo turns into solref (t, 1); see
+            ``EnvConfig.contact_timeconst_s``. None: Newton's shape defaults (ke 2500, kd 100: t = 0.02 s).
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
-    template = newton.ModelBuilder()
+    if contact_timeconst_s is not None and not contact_timeconst_s > 0:
+        raise ValueError(f"contact_timeconst_s must be > 0, got {contact_timeconst_s}")
+    template, scene = newton.ModelBuilder(), newton.ModelBuilder()
+    if contact_timeconst_s is not None:
+        for builder in (template, scene):  # the humanoid's shapes copy the template's default, the plane the scene's
+            builder.default_shape_cfg.ke = 1.0 / float(contact_timeconst_s) ** 2
+            builder.default_shape_cfg.kd = 2.0 / float(contact_timeconst_s)
     layout = add_smpl_humanoid(template, gains=gains, spec=spec, velocity_targets=velocity_targets)
-    scene = newton.ModelBuilder()
     scene.replicate(template, copy_count=world_count)
     scene.add_ground_plane(height=float(floor_height_m))
     model = scene.finalize(device=device)
