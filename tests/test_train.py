@@ -399,6 +399,13 @@ def test_curves_png_from_a_history_with_gaps(tmp_path):
         row.update({"eval/completed": 0.25, "eval/survived": 0.6, "eval/mpjpe_mm": 80.0})
     plot_curves(history, tmp_path / "e.png")
     assert not np.array_equal(matplotlib.image.imread(tmp_path / "e.png"), img)
+    # a panel with nothing to draw (no episode ended, no evaluation yet) gets no legend, and no matplotlib warning
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot_curves([{"iteration": 1, "env_steps": 32, "reward/rot": 0.2, "success_rate": None, "mpjpe_mm": 90.0,
+                      "steps_per_s": 50.0}], tmp_path / "f.png")
 
 
 def test_help_lists_config_flags_with_their_docs(capsys):

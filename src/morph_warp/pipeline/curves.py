@@ -64,7 +64,8 @@ def plot_curves(history: list[dict], path) -> Path:
             xs, ys = _series(history, k)
             if xs:
                 ax.plot(xs, ys, marker="." if len(xs) < 30 else None, label=k.removeprefix("reward/"))
-        if (isinstance(what, str) and keys) or len(keys) > 1:
+        drawn = len(ax.get_lines())
+        if drawn and ((isinstance(what, str) and keys) or len(keys) > 1):  # no legend over an empty panel
             ax.legend(fontsize="small", ncol=2)
         ax.set_title(title, fontsize="medium")
         ax.set_xlabel("env steps")
