@@ -297,7 +297,7 @@ def load_motions_by_path(paths, format: str | None = None, fps: float | None = N
     return clips
 
 
-def clip_sampling_scale(motion_weights, sources) -> "np.ndarray | None":
+def clip_sampling_scale(motion_weights, sources):
     """The env's ``clip_scale`` (C,) float32 from ``--motion-weights`` (one per --motions path) and each clip's path
     index ``sources`` (C,); None when no weights are given or all are equal (the unscaled draw)."""
     import numpy as np
