@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 HELP = "train the physics imitation policy (PPO + Motion VAE prior) on motion files"
 
@@ -65,7 +64,7 @@ def run(args) -> int:
 def expand_weighted_motions(paths, weights=None) -> dict:
     """``{"motions": files}`` with each directory of ``paths`` expanded to its motion files, and with
     ``--motion-weights`` given (one per path) ``"motion_weights"``: each path's weight repeated for its files.
-    InputError when the counts differ."""
+    InputError when the counts differ (the values are checked with the config: ``pipeline/validate.py``)."""
     from morph_warp.cli.common import expand_inputs
     from morph_warp.errors import InputError
 
@@ -73,9 +72,6 @@ def expand_weighted_motions(paths, weights=None) -> dict:
         return {"motions": [str(p) for p in expand_inputs(paths)]}
     if len(weights) != len(paths):
         raise InputError("--motion-weights", f"give one weight per --motions path: {len(paths)} paths, {len(weights)} weights")
-    bad = [w for w in weights if not (math.isfinite(w) and w > 0)]
-    if bad:
-        raise InputError("--motion-weights", f"weights must be finite numbers > 0, got {bad[0]:g}")
     files, per_file = [], []
     for path, weight in zip(paths, weights):
         found = [str(p) for p in expand_inputs([path])]

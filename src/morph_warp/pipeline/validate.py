@@ -187,7 +187,7 @@ def validate_train_config(cfg) -> None:
         c.fail("motion_weights", f"must be a list of numbers, got {weights!r}")
     for w in weights:
         if isinstance(w, bool) or not isinstance(w, numbers.Real) or not (math.isfinite(float(w)) and w > 0):
-            c.fail("motion_weights", f"weights must be finite numbers > 0, got {w!r} in {tuple(weights)!r}")
+            c.fail("motion_weights", f"weights must be finite numbers > 0, got {w!r}")  # one per file: no list
     if weights and len(weights) != len(c.value("motions")):
         c.fail("motion_weights", f"give one weight per --motions path: {len(c.value('motions'))} paths, {len(weights)} weights")
     validate_env_config(cfg.env)
