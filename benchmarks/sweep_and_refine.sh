@@ -17,7 +17,7 @@
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 #   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
 #   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
-#          arm and then its init arm: its actor, normaliser, settings and last learning rate; a new critic learns
+#          arm, then its init arm, then its initw4 arm: its actor, normaliser, settings and last learning rate; a new critic learns
 #          alone first)
 #   initw4 init with --motion-weights 4 4 1 (the shared dance and text clips drawn 4 times as often as the
 #          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, about 47% with this)
