@@ -1,0 +1,111 @@
+"""Does a trained policy carry over to a stiffer floor contact? ``refine`` of named sets of clips with the policy's env
+config changed to each ``--contact TIMECONST:SUBSTEPS``, side by side.
+
+    python benchmarks/contact_probe.py --checkpoint assets/default_policy.pt --set walks=WALKS/clips \
+        --set shared=DATA/mdm_dance,DATA/mdm_text --contact 0.02:2 0.0167:2 0.0125:3 0.0083:4 --device cpu
+
+Each contact sets ``EnvConfig.contact_timeconst_s`` (seconds: the time constant of every contact shape, Newton's
+default 0.02) and ``EnvConfig.substeps`` (solver steps per physics step; the physics rate stays the policy's, so
+2 is 120 Hz at 60 Hz physics). MuJoCo clamps the time constant to two solver steps, so a stiffer contact needs more
+substeps, and the physics costs that many times more. Everything else is refine's own path
+(``pipeline.refine.refine_motions``, imitation selection at ``--tau``). For every set and contact: clips accepted,
+the MPJPE of the accepted ones, the share of the clips' frames simulated before a fall, and Penetrate, Float and
+Skate of the accepted clips' refined motions (mm). Writes ``benchmarks/results/<--name>.json`` (with each clip's
+accepted flag, MPJPE and frames simulated) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _report  # noqa: E402
+
+
+def parse_contact(text: str) -> tuple[float, int]:
+    """``"TIMECONST:SUBSTEPS"`` -> (time constant in seconds > 0, substeps >= 1)."""
+    t, sep, n = text.partition(":")
+    try:
+        timeconst, substeps = float(t), int(n)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected TIMECONST:SUBSTEPS (e.g. 0.0125:3), got {text!r}") from None
+    if not sep or not timeconst > 0 or substeps < 1:
+        raise argparse.ArgumentTypeError(f"expected a time constant > 0 and substeps >= 1, got {text!r}")
+    return timeconst, substeps
+
+
+def with_contact(policy, timeconst: float, substeps: int):
+    """A copy of ``policy`` whose env config has ``contact_timeconst_s`` = ``timeconst`` and ``substeps`` =
+    ``substeps``; the policy given is left as it was."""
+    cfg = dataclasses.replace(policy.env_config, contact_timeconst_s=float(timeconst), substeps=int(substeps))
+    return dataclasses.replace(policy, env_config=cfg)
+
+
+def frames_share(result) -> float:
+    """Share of all clips' frames (policy rate) that were simulated before a fall."""
+    done = sum(len(s.body_q) for s in result.simulated)
+    total = sum(len(s.reference_pos) for s in result.simulated)
+    return done / total if total else float("nan")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
+    ap.add_argument("--set", action="append", required=True, metavar="NAME=PATH[,PATH...]",
+                    help="a named set of motion files or directories (repeatable)")
+    ap.add_argument("--contact", nargs="+", type=parse_contact, default=[(0.02, 2), (0.0083, 4)],
+                    metavar="TIMECONST:SUBSTEPS",
+                    help="contact time constants (s) and solver substeps to compare (default 0.02:2 0.0083:4)")
+    ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
+    ap.add_argument("--batch", type=int, default=256, help="parallel worlds (default 256)")
+    ap.add_argument("--tau", type=float, default=0.5, help="imitation-selection threshold, metres (default 0.5)")
+    ap.add_argument("--name", default="contact_probe", help="results file benchmarks/results/NAME.json")
+    args = ap.parse_args()
+
+    from morph_warp.cli.common import expand_inputs
+    from morph_warp.kernels.runtime import init_warp
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import read_inputs, refine_motions
+
+    init_warp()
+    policy = load_policy(args.checkpoint, device=args.device)
+    rows, records = [], []
+    for item in args.set:
+        name, _, paths = item.partition("=")
+        motions = read_inputs(expand_inputs(paths.split(",")), None, None)
+        for timeconst, substeps in args.contact:
+            probe = with_contact(policy, timeconst, substeps)
+            start = time.perf_counter()
+            result = refine_motions(motions, probe, device=args.device, batch=args.batch, tau_m=args.tau)
+            seconds = time.perf_counter() - start
+            summary = result.summary()
+            refined = summary["refined_accepted"]
+            record = {"set": name, "paths": paths.split(","), "contact_timeconst_s": timeconst, "substeps": substeps,
+                      "clips": summary["clips"], "accepted": summary["accepted"],
+                      "mpjpe_mm_accepted": summary["mpjpe_mm_accepted"], "frames_simulated": frames_share(result),
+                      "refined_accepted": refined, "seconds": seconds,
+                      "per_clip": [{"name": c.name, "accepted": c.accepted, "mpjpe_mm": c.mpjpe_mm,
+                                    "frames_simulated": len(s.body_q), "frames": len(s.reference_pos)}
+                                   for c, s in zip(result.clips, result.simulated)]}
+            records.append(record)
+            rows.append([name, f"{timeconst:g}", substeps, f"{summary['accepted']} / {summary['clips']}",
+                         summary["mpjpe_mm_accepted"], record["frames_simulated"], refined["penetrate_mm"],
+                         refined["float_mm"], refined["skate_mm"], seconds])
+    _report.print_table(["set", "timeconst s", "substeps", "accepted", "MPJPE mm", "frames held", "Penetrate mm",
+                         "Float mm", "Skate mm", "seconds"], rows)
+    path = _report.write_result(args.name, {"benchmark": "contact_probe", **_report.environment(args.device),
+                                            "checkpoint": Path(args.checkpoint).name, "tau_m": args.tau,
+                                            "batch": args.batch, "runs": records})
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,44 @@
+"""``benchmarks/contact_probe.py``: its contact argument, the policy copy it refines with, and that the copy's
+contact reaches the simulation."""
+
+import argparse
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import contact_probe as P  # noqa: E402
+
+
+def test_contact_argument_parses_and_rejects():
+    assert P.parse_contact("0.0125:3") == (0.0125, 3)
+    for bad in ("0.0125", "0:2", "-0.01:2", "x:2", "0.01:0", "0.01:1.5"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            P.parse_contact(bad)
+
+
+def test_frames_share_counts_the_frames_simulated_of_all_frames():
+    sims = [SimpleNamespace(body_q=np.zeros((10, 24, 7)), reference_pos=np.zeros((10, 24, 3))),
+            SimpleNamespace(body_q=np.zeros((5, 24, 7)), reference_pos=np.zeros((30, 24, 3)))]
+    assert P.frames_share(SimpleNamespace(simulated=sims)) == pytest.approx(15 / 40)
+
+
+def test_a_stiffer_contact_changes_the_refined_motion_and_leaves_the_policy_alone(tiny_checkpoint):
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import read_inputs, refine_motions
+
+    from _tiny import SAMPLE
+
+    policy = load_policy(tiny_checkpoint)
+    before = policy.env_config
+    stiff = P.with_contact(policy, 0.0083, 4)
+    assert stiff.env_config.contact_timeconst_s == 0.0083 and stiff.env_config.substeps == 4
+    assert policy.env_config == before and stiff.actor_critic is policy.actor_critic
+    motions = [read_inputs([Path(SAMPLE)], None, None)[0].frames(0, 40)]  # 2 s at 20 fps
+    runs = [refine_motions(motions, p, device="cpu", batch=1) for p in (policy, stiff)]
+    a, b = (r.simulated[0].body_q for r in runs)
+    n = min(len(a), len(b))
+    assert n > 1 and not np.allclose(a[:n], b[:n])
