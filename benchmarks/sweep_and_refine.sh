@@ -23,6 +23,8 @@
 #          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, about 47% with this)
 #   stiff  initw4 with --env.contact-timeconst-s 0.0083 --env.substeps 4 (a stiffer floor contact at 240 Hz, for
 #          issue 6's Penetrate; twice the solver steps per env step)
+#   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at
+#          180 Hz: 1.5 times the solver steps; the bundled policy carries over to it better than to stiff's)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
@@ -50,6 +52,7 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [init]="--init default --init-critic-iterations 20"
                 [initw4]="--init default --init-critic-iterations 20 --motion-weights 4 4 1"
                 [stiff]="--init default --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
+                [stiff3]="--init default --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [initrr]="--init default --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
