@@ -20,7 +20,7 @@
 #          arm, then its init arm, then its initw4 arm: its actor, normaliser, settings and last learning rate; a new critic learns
 #          alone first)
 #   initw4 init with --motion-weights 4 4 1 (the shared dance and text clips drawn 4 times as often as the
-#          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, about 47% with this)
+#          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, 39% with this at the run's end)
 #   stiff  initw4 with --env.contact-timeconst-s 0.0083 --env.substeps 4 (a stiffer floor contact at 240 Hz, for
 #          issue 6's Penetrate; twice the solver steps per env step)
 #   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at

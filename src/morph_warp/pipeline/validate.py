@@ -183,7 +183,7 @@ def validate_train_config(cfg) -> None:
     c.number("fps", 0, low_open=True, optional=True)
     c.number("max_tilt_deg", 0, 180)
     weights = c.value("motion_weights")
-    if isinstance(weights, (str, bytes)) or not isinstance(weights, (tuple, list)):
+    if not isinstance(weights, (tuple, list)):
         c.fail("motion_weights", f"must be a list of numbers, got {weights!r}")
     for w in weights:
         if isinstance(w, bool) or not isinstance(w, numbers.Real) or not (math.isfinite(float(w)) and w > 0):
