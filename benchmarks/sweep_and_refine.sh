@@ -17,14 +17,15 @@
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 #   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
 #   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
-#          arm, then its init arm, then its initw4 arm: its actor, normaliser, settings and last learning rate; a new critic learns
-#          alone first)
+#          arm, then its init, initw4 and stiff3 arms: its actor, normaliser, settings (now stiff3's contact) and last
+#          learning rate; a new critic learns alone first)
 #   initw4 init with --motion-weights 4 4 1 (the shared dance and text clips drawn 4 times as often as the
 #          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, 39% with this at the run's end)
 #   stiff  initw4 with --env.contact-timeconst-s 0.0083 --env.substeps 4 (a stiffer floor contact at 240 Hz, for
-#          issue 6's Penetrate; twice the solver steps per env step)
+#          issue 6's Penetrate; twice the default's solver steps per env step, 4/3 of the bundled policy's)
 #   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at
-#          180 Hz: 1.5 times the solver steps; the bundled policy carries over to it better than to stiff's)
+#          180 Hz: 1.5 times the solver steps; trained 18 minutes, it is the bundled policy; continuing it with this
+#          arm keeps its contact)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default

@@ -168,10 +168,12 @@ class EnvConfig:
     """time constant of the contacts with the floor, seconds (MuJoCo solref (t, 1): every humanoid shape and the plane
     get stiffness 1 / t^2 and damping 2 / t); smaller is stiffer. 0.02 is Newton's default (ke 2500, kd 100).
     MuJoCo raises t to 2 solver steps (1/60 s at the default 60 Hz x 2), so a stiffer contact needs more --env.substeps.
-    Measured with the bundled policy on 200 held-out procedural clips (CPU, 2026-12-22, benchmarks/contact_probe.py):
+    Measured with a policy trained at 0.02 on 200 held-out procedural clips (CPU, 2026-12-22, benchmarks/contact_probe.py):
     Penetrate 4.0 mm at 0.02, 3.0 at 1/60, 1.3 at 0.0125 with --env.substeps 3, 0.35 at 1/120 with --env.substeps 4,
-    but 178, 176, 165 and 110 of the 200 clips accepted (the 14 shared clips: 8, 8, 2, 0): a policy trained at the
-    default does not carry over to other contacts (see benchmarks/RESULTS.md), so choose it before training"""
+    but 178, 176, 165 and 110 of the 200 clips accepted (the 14 shared clips: 8, 8, 2, 0): a policy does not carry
+    over to other contacts, so choose it before training. Trained further at 0.0125 with --env.substeps 3 (18 minutes,
+    H100), it accepted 180 of the 200 at 1.4 mm: that policy is the bundled one, whose saved config refine uses
+    (see benchmarks/RESULTS.md)"""
 
     @property
     def solver_steps_per_control(self) -> int:
