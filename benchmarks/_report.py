@@ -90,6 +90,16 @@ def print_table(header: list[str], rows: list[list]) -> None:
     print(format_table(header, rows))
 
 
+def named_path(value: str) -> tuple[str, Path]:
+    """argparse type of a ``NAME=PATH`` argument -> (name, Path)."""
+    import argparse
+
+    name, sep, path = value.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {value!r}")
+    return name, Path(path)
+
+
 def add_rollout_arguments(ap) -> None:
     """The flags of the benchmarks that simulate clips from frame 0 with a trained policy (as refine does):
     --checkpoint, --motions, --device, --batch."""

@@ -49,17 +49,10 @@ def by_category(report: dict, category_of: dict[str, str]) -> dict[str, dict]:
     return out
 
 
-def _named(value: str) -> tuple[str, Path]:
-    name, sep, path = value.partition("=")
-    if not sep or not name or not path:
-        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {value!r}")
-    return name, Path(path)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--manifest", required=True, type=Path, help="manifest.json of the refined procedural clips")
-    ap.add_argument("--report", required=True, action="append", type=_named, metavar="NAME=PATH",
+    ap.add_argument("--report", required=True, action="append", type=_report.named_path, metavar="NAME=PATH",
                     help="a refine --json report of those clips, named for the table (repeatable)")
     ap.add_argument("--train-manifest", type=Path, default=None,
                     help="manifest.json of the procedural training clips: adds their count per category")

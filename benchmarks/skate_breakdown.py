@@ -109,16 +109,9 @@ def set_breakdown(path: Path) -> dict:
     return {"path": str(path), "clips_total": len(data.clips), "accepted": len(clips), "mean": mean, "clips": clips}
 
 
-def _named(value: str) -> tuple[str, Path]:
-    name, sep, path = value.partition("=")
-    if not sep or not name or not path:
-        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {value!r}")
-    return name, Path(path)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--set", required=True, action="append", type=_named, metavar="NAME=PATH",
+    ap.add_argument("--set", required=True, action="append", type=_report.named_path, metavar="NAME=PATH",
                     help="a morph-warp refine output (.npz), named for the table (repeatable)")
     ap.add_argument("--name", default="skate_breakdown", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args(argv)

@@ -90,3 +90,14 @@ def test_the_breakdown_reads_a_refine_output_and_its_skate_is_the_reports(tmp_pa
     assert row["input_skate_mm"] == pytest.approx(row["input_report_skate_mm"], rel=1e-3)
     # posed by inverse kinematics the feet also turn a little, which moves the lowest points (roll), not the slip
     assert row["input_slip_mm"] == pytest.approx(3.0, abs=0.15)
+
+
+def test_a_set_argument_needs_a_name_and_a_path():
+    import argparse
+
+    import _report
+
+    assert S._report.named_path("walks=out.npz") == ("walks", Path("out.npz"))
+    for bad in ("out.npz", "=out.npz", "walks="):
+        with pytest.raises(argparse.ArgumentTypeError):
+            _report.named_path(bad)
