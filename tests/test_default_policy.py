@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from morph_warp.assets import asset_path
+from morph_warp.cli.refine_cmd import DESCRIPTION
 from morph_warp.pipeline.policy import DEFAULT_MODEL_CARD, bundled_checkpoint, load_policy
 
 from _cli import run_cli
@@ -22,6 +23,12 @@ def test_bundled_policy_loads_and_its_card_matches_it():
     card = asset_path(DEFAULT_MODEL_CARD).read_text()
     assert f"{policy.iteration} PPO iterations" in card
     assert f"{policy.env_steps / 1e6:.1f} M env steps" in card
+    # the simulation it was trained in, which refine uses: the card and refine's --help state it
+    env = policy.env_config
+    hz = env.physics_hz * env.substeps
+    assert f"Contact time constant {env.contact_timeconst_s:g} s" in card
+    assert f"{env.physics_hz:g} Hz × {env.substeps} substeps" in card and f"({hz:g} Hz solver steps" in card
+    assert f"contact is {env.contact_timeconst_s:g} s at {hz:g} Hz solver steps" in " ".join(DESCRIPTION.split())
     # no path of a development machine inside the shipped file
     assert not re.search(rb"/(work|root|home|tmp)/|\.dev/", path.read_bytes())
 

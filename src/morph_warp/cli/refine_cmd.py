@@ -14,11 +14,13 @@ DESCRIPTION = HELP + """.
 Reads every clip of IN (files or directories, any supported format; an MDM results.npy holds many),
 preprocesses it (tilt correction, first frame onto the floor), retargets it onto the simulated
 humanoid and simulates all clips in parallel worlds from their first frame with the policy's mean
-action. Imitation selection: a clip whose refined motion stays within --tau (MPJPE, metres) of the
-input keeps the refined motion, else the input (IFR = share kept as input). OUT (.npz) holds, per
-clip, the input, the refined joints, body transforms, local rotations, root translation, the MPJPE,
-the verdict and the metrics before and after (schema: morph_warp.motion.formats.refined); it is
-written last and atomically. Prints a before/after metrics table.
+action, with the simulation settings the policy was trained with (its saved env config: rates, floor
+contact, gains; the bundled policy's contact is 0.0125 s at 180 Hz solver steps). Imitation
+selection: a clip whose refined motion stays within --tau (MPJPE, metres) of the input keeps the
+refined motion, else the input (IFR = share kept as input). OUT (.npz) holds, per clip, the input,
+the refined joints, body transforms, local rotations, root translation, the MPJPE, the verdict and
+the metrics before and after (schema: morph_warp.motion.formats.refined); it is written last and
+atomically. Prints a before/after metrics table.
 
 Sharding (a large dataset over several processes): --shard I/N (or, without it, torchrun's RANK /
 WORLD_SIZE) refines only shard I: the global clip list (every clip of IN, in order) is cut into
