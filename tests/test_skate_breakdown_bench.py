@@ -32,13 +32,18 @@ def test_a_flat_foot_sliding_is_all_slip():
     assert (parts["contact"] == 4).all()
 
 
-def test_a_rolling_ball_is_almost_all_roll():
-    r, dtheta, frames = 0.05, 0.02, 30  # rolls along +x without slipping: centre r * theta, turning about +y
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_a_rolling_ball_is_almost_all_roll(yaw):
+    """The ball rolls along +x without slipping: centre at r * theta, turning about the world's +y. Its body frame is
+    also turned by a fixed ``yaw`` about its own z, so consecutive rotations do not commute (composing them in the
+    wrong order would move the carried point)."""
+    r, dtheta, frames = 0.05, 0.02, 30
     theta = dtheta * np.arange(frames)
     bt = np.zeros((frames, 1, 7))
     bt[:, 0, 0] = r * theta
     bt[:, 0, 2] = r
-    bt[:, 0, 3:] = quat.from_axis_angle(np.stack([np.zeros(frames), theta, np.zeros(frames)], axis=-1))
+    roll = quat.from_axis_angle(np.stack([np.zeros(frames), theta, np.zeros(frames)], axis=-1))
+    bt[:, 0, 3:] = quat.multiply(roll, quat.from_axis_angle(np.array([0.0, 0.0, yaw])))
     parts = S.skate_parts(one_shape(SPHERE, (r, 0.0, 0.0)), bt)
     np.testing.assert_allclose(parts["skate"], r * dtheta, rtol=1e-9)
     np.testing.assert_allclose(parts["roll"], r * np.sin(dtheta), rtol=1e-9)
