@@ -11,6 +11,8 @@
 # ARMs name configs of the sweep (default: base kl10 kl30):
 #   base   the defaults                         kl10   --ppo.desired-kl 0.1
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
+#   kl10w4 --ppo.desired-kl 0.1 --motion-weights 4 4 1 (from scratch, the shared clips drawn 4 times as often as the
+#          procedural ones: issue 4's 30 minutes from scratch, e.g. WORLDS=16384 PROC_COUNT=256 over several calls)
 #   kl10ff --ppo.desired-kl 0.1 --env.velocity-feedforward
 #   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
@@ -34,7 +36,8 @@
 # the bundled policy, OUT/refine_<set>_bundled.json, for a side-by-side on the same card; default 0), WORK (scratch folder for clips
 # and runs, default a new temporary folder), RESUME (1:
 # continue the named arms' runs in WORK for MINUTES more, e.g. only the best one of a first call, at the whole device's
-# rate; the clips already in WORK are kept).
+# rate; the clips already in WORK are kept), REFINE (0: skip the refines after training, e.g. in the middle calls of a
+# long run whose policy is refined only at the end; the exported policy and curves are still written; default 1).
 # The training set is the shared clips plus PROC_COUNT procedural clips (`morph-warp generate --count PROC_COUNT
 # --artifacts random --clean-share 0.5 --seed 1`; 32 as in the H100 sweeps of benchmarks/RESULTS.md).
 set -euo pipefail
@@ -42,9 +45,10 @@ set -euo pipefail
 DATA=$1 OUT=$2; shift 2
 ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
-RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0}
+RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=${REFINE:-1}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
+                [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
                 [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
@@ -100,6 +104,7 @@ refine() {  # refine SET_NAME INPUT...: with the best run's policy, and with BAS
   refine_with "$OUT/best_policy.pt" "$set" "$@"
   if [ "$BASELINE" = 1 ]; then refine_with bundled "${set}_bundled" "$@"; fi
 }
+[ "$REFINE" = 1 ] || { stage "refines skipped (REFINE=$REFINE)"; exit 0; }
 refine shared "$DATA/mdm_dance" "$DATA/mdm_text"
 refine walks "$WORK/walks/clips"
 if [ "$HELD" = 1 ]; then refine held "$WORK/held/clips"; fi
