@@ -1,6 +1,8 @@
 """Refine's per-clip host stages and, on CPU, its simulation batches in worker processes (``pipeline.clip_workers``):
 the same results as in this process, in order, with progress; the automatic worker count; a bad ``--workers``."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,12 @@ def test_auto_workers_runs_small_inputs_here_and_honours_a_request():
     assert clip_workers.auto_workers(clip_workers.AUTO_MIN_CLIPS - 1, None) == 1
     assert 1 <= clip_workers.auto_workers(10_000, None) <= clip_workers.AUTO_MAX_WORKERS
     assert clip_workers.auto_workers(3, 5) == 5
+    # on CPU, two batches or more: a process per batch (each simulates on a core of its own), up to the CPUs and 8
+    cpus = len(os.sched_getaffinity(0))
+    assert clip_workers.auto_workers(200, None, device="cpu", batch=64) == min(cpus, 4, clip_workers.AUTO_MAX_WORKERS)
+    assert clip_workers.auto_workers(64, None, device="cpu", batch=64) == 1  # one batch: here
+    assert clip_workers.auto_workers(200, None, device="cuda", batch=64) == 1  # a GPU simulates all batches itself
+    assert clip_workers.auto_workers(200, 1, device="cpu", batch=64) == 1
     with pytest.raises(ValueError):
         clip_workers.auto_workers(3, 0)
 

@@ -219,6 +219,28 @@ def test_jitter_and_bone_std_hand_computed(shapes):
     assert bone_length_std_mm(stretched) == pytest.approx(1.0, rel=1e-9)  # 21 mm on 1 of 21 bones
 
 
+def test_the_metrics_do_not_depend_on_the_memory_layout_of_the_joints():
+    """The same numbers laid out frames-innermost (as an MDM results.npy's clips are, (J, 3, T) seen as (T, J, 3))
+    and C-contiguous (as they arrive in refine's worker processes, unpickled) give the same metrics to the bit.
+    NumPy's own mean sums a non-contiguous array in another order; before ``ordered_mean`` the jitter of 8 of these
+    30 clips differed in the last bit."""
+    from morph_warp.metrics.physical import ordered_mean
+
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        joints = rng.normal(scale=0.3, size=(196, 22, 3)).astype(np.float32)
+        frames_inner = np.ascontiguousarray(joints.transpose(1, 2, 0)).transpose(2, 0, 1)
+        assert not frames_inner.flags["C_CONTIGUOUS"] and np.array_equal(frames_inner, joints)
+        for metric in (jitter, pfc_score):
+            assert metric(frames_inner, 20.0) == metric(joints, 20.0), (seed, metric.__name__)
+        assert bone_length_std_mm(frames_inner) == bone_length_std_mm(joints), seed
+    values = np.random.default_rng(0).normal(size=2000) * 1e3
+    assert ordered_mean(values) == pytest.approx(values.mean(), rel=1e-12)
+    assert ordered_mean(values.reshape(40, 50).T) == ordered_mean(values.reshape(40, 50).T.copy())
+    with pytest.raises(ValueError):
+        ordered_mean([])
+
+
 def test_clip_metrics_keys_and_validation(shapes):
     joints, bt = walking_in_place(shapes)
     m = clip_metrics(joints, bt, FPS, shapes)

@@ -80,7 +80,7 @@ def test_end_to_end_refine_selects_and_reports(full_run):
         assert part in text, part
     data = _refined(full_run["out"])
     assert data.up_axis == "Z" and data.meta["tau_m"] == 0.5 and data.meta["checkpoint"].endswith("checkpoint.pt")
-    assert data.meta["batch"] == 256 and data.meta["worlds"] == 2  # no --batch on cpu: 256, at most the clip count
+    assert data.meta["batch"] == 64 and data.meta["worlds"] == 2  # no --batch on cpu: 64, at most the clip count
     run, stand = data.clips
     assert run.name.startswith("run_in_circle") and run.condition == "A person is running in circle"
     # the clean standing clip survives: simulated to its end and accepted, within a few cm
@@ -122,12 +122,12 @@ def test_default_batch_follows_the_device(capsys):
     from morph_warp.pipeline.loop import LoopConfig, check
     from morph_warp.pipeline.refine import BATCH_BY_DEVICE, default_batch
 
-    assert default_batch("cpu") == BATCH_BY_DEVICE["cpu"] == 256
+    assert default_batch("cpu") == BATCH_BY_DEVICE["cpu"] == 64
     assert default_batch("cuda") == default_batch("cuda:1") == BATCH_BY_DEVICE["cuda"] == 4096
     for command in ("refine", "loop"):
         with pytest.raises(SystemExit):
             main([command, "--help"])
-        assert "default: 4096 with --device cuda, 256 on cpu" in " ".join(capsys.readouterr().out.split()), command
+        assert "default: 4096 with --device cuda, 64 on cpu" in " ".join(capsys.readouterr().out.split()), command
     check(LoopConfig(out="unused"))  # the loop's batch given as none passes its checks
 
 

@@ -37,6 +37,8 @@ Clips need at least 4 frames (jerk is a third difference). ``motion_metrics`` po
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from morph_warp.kernels.mpjpe import mpjpe_per_frame
@@ -56,6 +58,26 @@ from morph_warp.motion.skeleton import (
 
 MIN_FRAMES = 4
 PFC_SCALE = 10000.0
+
+
+def ordered_mean(values) -> float:
+    """The mean of all ``values`` (flattened, float64), summed strictly in order, first to last.
+
+    NumPy's own sums (``mean``, ``sum``) add in an order that follows the array's memory layout, so the same
+    numbers gave means differing in the last bit between refine's process, where an MDM file's clips are
+    (J, 3, T) arrays seen as (T, J, 3), and its worker processes, where they arrive C-contiguous. A running
+    sum (``cumsum``) over the C-order flattening adds in one order whatever the layout.
+    """
+    v = np.asarray(values, dtype=np.float64).ravel()
+    if v.size == 0:
+        raise ValueError("the mean of no values is undefined")
+    return float(np.cumsum(v)[-1]) / v.size
+
+
+def _ordered_std(values) -> float:
+    """Population standard deviation (ddof = 0) of ``values`` from :func:`ordered_mean` sums."""
+    v = np.asarray(values, dtype=np.float64).ravel()
+    return math.sqrt(ordered_mean((v - ordered_mean(v)) ** 2))
 
 
 def _joints(name: str, joints) -> np.ndarray:
@@ -100,7 +122,7 @@ def pfc_score(joints, fps: float) -> float:
     step = np.linalg.norm(feet[2:] - feet[1:-1], axis=-1)  # (T-2, 4) metres per frame
     left = np.minimum(step[:, 0], step[:, 1])
     right = np.minimum(step[:, 2], step[:, 3])
-    return float(PFC_SCALE * np.mean(left * right * acc))
+    return float(PFC_SCALE * ordered_mean(left * right * acc))
 
 
 def jitter(joints, fps: float) -> float:
@@ -110,7 +132,7 @@ def jitter(joints, fps: float) -> float:
     if x.shape[0] < MIN_FRAMES:
         raise ValueError(f"jitter needs at least {MIN_FRAMES} frames, got {x.shape[0]}")
     jerk = x[3:] - 3.0 * x[2:-1] + 3.0 * x[1:-2] - x[:-3]
-    return float(np.linalg.norm(jerk, axis=-1).mean() * fps**3)
+    return float(ordered_mean(np.linalg.norm(jerk, axis=-1)) * fps**3)
 
 
 def bone_length_std_mm(joints) -> float:
@@ -119,7 +141,7 @@ def bone_length_std_mm(joints) -> float:
     parents = smpl_skeleton().parents[:HUMANML3D_JOINT_COUNT]
     child = np.arange(1, HUMANML3D_JOINT_COUNT)
     lengths = np.linalg.norm(x[:, child] - x[:, parents[child]], axis=-1)  # (T, 21)
-    return float(1000.0 * lengths.std(axis=0).mean())
+    return float(1000.0 * ordered_mean([_ordered_std(lengths[:, k]) for k in range(lengths.shape[1])]))
 
 
 def contact_metrics(height, foot_points, eps: float = CONTACT_EPS_M, device="cpu") -> dict:
@@ -137,9 +159,9 @@ def contact_metrics(height, foot_points, eps: float = CONTACT_EPS_M, device="cpu
     h = np.asarray(height, dtype=np.float64)
     skate = skate_per_transition(foot_points, eps, device).astype(np.float64)
     return {
-        "penetrate_mm": float(1000.0 * np.mean(np.maximum(0.0, -h))),
-        "float_mm": float(1000.0 * np.mean(np.maximum(0.0, h - eps))),
-        "skate_mm": float(1000.0 * skate.mean()) if skate.size else 0.0,
+        "penetrate_mm": float(1000.0 * ordered_mean(np.maximum(0.0, -h))),
+        "float_mm": float(1000.0 * ordered_mean(np.maximum(0.0, h - eps))),
+        "skate_mm": float(1000.0 * ordered_mean(skate)) if skate.size else 0.0,
     }
 
 
@@ -204,7 +226,7 @@ def mpjpe_mm(a, b, device="cpu") -> float:
     joints = min(a.shape[1], b.shape[1])
     joints = SMPL_JOINT_COUNT if joints == SMPL_JOINT_COUNT else HUMANML3D_JOINT_COUNT
     per_frame = mpjpe_per_frame(a[:, :joints], b[:, :joints], device).astype(np.float64)
-    return float(1000.0 * per_frame.mean())
+    return float(1000.0 * ordered_mean(per_frame))
 
 
 def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None, fk=None) -> dict:
@@ -227,5 +249,5 @@ def motion_metrics(motion, device="cpu", shapes: BodyShapes | None = None, fk=No
         bodies = pose_bodies(motion, fk=fk)
         residual = np.linalg.norm(fk[1][:, : motion.joint_count] - motion.joints, axis=-1)
     out = clip_metrics(motion.joints, bodies, motion.fps, shapes, device)
-    out["ik_residual_mm"] = float(np.mean(residual) * 1000.0)
+    out["ik_residual_mm"] = float(ordered_mean(residual) * 1000.0)
     return out

@@ -17,6 +17,7 @@ worker compiles the simulation's kernels itself (the parent builds no env on tha
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 
@@ -25,17 +26,22 @@ AUTO_MIN_CLIPS = 256
 AUTO_MAX_WORKERS = 8
 
 
-def auto_workers(clip_count: int, requested: int | None) -> int:
-    """Processes for ``clip_count`` clips: ``requested`` when given (>= 1), else 1 below
-    ``AUTO_MIN_CLIPS`` clips and otherwise min(CPUs, ``AUTO_MAX_WORKERS``)."""
+def auto_workers(clip_count: int, requested: int | None, device: str = "cuda", batch: int | None = None) -> int:
+    """Processes for ``clip_count`` clips: ``requested`` when given (>= 1); else, on ``device`` "cpu" with
+    ``batch`` given and at least two batches of it, min(CPUs, ``AUTO_MAX_WORKERS``, batches) (each simulates
+    its batches on a core of its own); else 1 below ``AUTO_MIN_CLIPS`` clips and otherwise min(CPUs,
+    ``AUTO_MAX_WORKERS``)."""
     if requested is not None:
         if int(requested) < 1:
             raise ValueError(f"workers must be >= 1, got {requested}")
         return int(requested)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    batches = math.ceil(clip_count / batch) if batch else 0
+    if str(device) == "cpu" and batches >= 2:
+        return max(1, min(cpus, AUTO_MAX_WORKERS, batches))
     if clip_count < AUTO_MIN_CLIPS:
         return 1
-    return max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1,
-                      AUTO_MAX_WORKERS))
+    return max(1, min(cpus, AUTO_MAX_WORKERS))
 
 
 class ClipPool:

@@ -47,8 +47,11 @@ from morph_warp.pipeline.chunks import DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S
 DEFAULT_TAU_M = 0.5
 DEFAULT_BATCH = 256
 # worlds of a batch when the user gives none: a GPU keeps gaining from more worlds up to thousands
-# (benchmarks/RESULTS.md, env throughput on an H100: 1,024 worlds step at 38% of the rate of 16,384), a CPU core does not
-BATCH_BY_DEVICE = {"cuda": 4096, "cpu": DEFAULT_BATCH}
+# (benchmarks/RESULTS.md, env throughput on an H100: 1,024 worlds step at 38% of the rate of 16,384), a CPU core does
+# not: Warp runs a CPU kernel on one core, so on CPU smaller batches spread over worker processes use the other cores
+# (200 ten-second clips on 2 cores: 273 s with batches of 64 in 2 processes, 400 s as one batch of 200, the same
+# output to the bit; benchmarks/RESULTS.md)
+BATCH_BY_DEVICE = {"cuda": 4096, "cpu": 64}
 BATCH_DEFAULT_TEXT = f"{BATCH_BY_DEVICE['cuda']} with --device cuda, {BATCH_BY_DEVICE['cpu']} on cpu"
 # input formats whose files are Y-up (HumanML3D, MDM, features263, BVH); the rest are Z-up
 Y_UP_FORMATS = frozenset({"humanml3d", "mdm", "features263", "bvh"})
@@ -516,9 +519,10 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         chunk_overlap_s: overlap of consecutive chunks, seconds (at most half a chunk).
         warn: ``fn(line)`` told when the worlds are halved after an out-of-memory error (default: stderr).
         workers: processes for the per-clip host stages (preprocess and input metrics; selection and
-            output metrics), ``pipeline.clip_workers``; None: 1 below 256 clips, else up to 8 CPUs. On
-            CPU they also simulate the batches (of ``batch`` worlds) in parallel, one env per batch, with
-            the results of a single process (:func:`simulate`).
+            output metrics), ``pipeline.clip_workers``; None: on CPU one per batch of ``batch`` clips up to
+            the CPUs (at most 8) when there are two batches or more, else 1 below 256 clips, else up to 8
+            CPUs. On CPU they also simulate the batches (of ``batch`` worlds) in parallel, one env per batch,
+            with the results of a single process (:func:`simulate`).
 
     Returns:
         A :class:`RefineResult`.
@@ -546,7 +550,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     torch.manual_seed(int(seed))
     metrics_on = metric_device(device)
     try:
-        procs = clip_workers.auto_workers(len(motions), workers)
+        procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch))
     except ValueError as err:
         raise InputError("--workers", str(err)) from None
     with clip_workers.ClipPool(procs) as pool:
