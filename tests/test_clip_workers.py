@@ -14,11 +14,14 @@ def test_auto_workers_runs_small_inputs_here_and_honours_a_request():
     assert 1 <= clip_workers.auto_workers(10_000, None) <= clip_workers.AUTO_MAX_WORKERS
     assert clip_workers.auto_workers(3, 5) == 5
     # on CPU, two batches or more: a process per batch (each simulates on a core of its own), up to the CPUs and 8
+    # (from CPU_SPLIT_MIN_MOTION_S of motion on: worker start-up would cost more than a short input's simulation)
     cpus = len(os.sched_getaffinity(0))
-    assert clip_workers.auto_workers(200, None, device="cpu", batch=64) == min(cpus, 4, clip_workers.AUTO_MAX_WORKERS)
-    assert clip_workers.auto_workers(64, None, device="cpu", batch=64) == 1  # one batch: here
-    assert clip_workers.auto_workers(200, None, device="cuda", batch=64) == 1  # a GPU simulates all batches itself
-    assert clip_workers.auto_workers(200, 1, device="cpu", batch=64) == 1
+    long = clip_workers.CPU_SPLIT_MIN_MOTION_S
+    assert clip_workers.auto_workers(200, None, "cpu", 64, long) == min(cpus, 4, clip_workers.AUTO_MAX_WORKERS)
+    assert clip_workers.auto_workers(200, None, "cpu", 64, long - 1) == 1  # too little motion: here
+    assert clip_workers.auto_workers(64, None, "cpu", 64, 10 * long) == 1  # one batch: here
+    assert clip_workers.auto_workers(200, None, "cuda", 64, long) == 1  # a GPU simulates all batches itself
+    assert clip_workers.auto_workers(200, 1, "cpu", 64, long) == 1
     with pytest.raises(ValueError):
         clip_workers.auto_workers(3, 0)
 

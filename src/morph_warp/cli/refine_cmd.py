@@ -85,7 +85,8 @@ def add_parser(sub) -> None:
                         "--device cpu, for simulating the batches of --batch clips in parallel (the output of one "
                         "process with the same --batch; each worker holds a batch of worlds in memory; e.g. "
                         "--batch 64 --workers 4 for 256 clips on 4 cores); "
-                        "default: with --device cpu and two batches or more, one per batch up to min(CPUs, 8); "
+                        "default: with --device cpu, two batches or more and 300 s of motion or more, one per batch "
+                        "up to min(CPUs, 8); "
                         "else 1 below 256 clips, else min(CPUs, 8)")
     p.add_argument("--shard", metavar="I/N", default=None,
                    help="refine only shard I of N (blocks of --batch clips, block b to shard b mod N) into "

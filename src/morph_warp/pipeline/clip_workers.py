@@ -24,20 +24,25 @@ import os
 AUTO_MIN_CLIPS = 256
 """with ``workers=None``, fewer clips than this run in this process (worker start-up would dominate)"""
 AUTO_MAX_WORKERS = 8
+CPU_SPLIT_MIN_MOTION_S = 300.0
+"""with ``workers=None`` on CPU, batches run in processes of their own only from this much motion (seconds) on: it
+simulates for about a minute on one core (about 6.5 ms a world-step at 30 Hz with the bundled policy's 3 substeps),
+against a few seconds to start a worker"""
 
 
-def auto_workers(clip_count: int, requested: int | None, device: str = "cuda", batch: int | None = None) -> int:
+def auto_workers(clip_count: int, requested: int | None, device: str = "cuda", batch: int | None = None,
+                 motion_s: float = 0.0) -> int:
     """Processes for ``clip_count`` clips: ``requested`` when given (>= 1); else, on ``device`` "cpu" with
-    ``batch`` given and at least two batches of it, min(CPUs, ``AUTO_MAX_WORKERS``, batches) (each simulates
-    its batches on a core of its own); else 1 below ``AUTO_MIN_CLIPS`` clips and otherwise min(CPUs,
-    ``AUTO_MAX_WORKERS``)."""
+    ``batch`` given, at least two batches of it and ``motion_s`` (the clips' total duration, seconds) at least
+    ``CPU_SPLIT_MIN_MOTION_S``, min(CPUs, ``AUTO_MAX_WORKERS``, batches) (each simulates its batches on a core of
+    its own); else 1 below ``AUTO_MIN_CLIPS`` clips and otherwise min(CPUs, ``AUTO_MAX_WORKERS``)."""
     if requested is not None:
         if int(requested) < 1:
             raise ValueError(f"workers must be >= 1, got {requested}")
         return int(requested)
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     batches = math.ceil(clip_count / batch) if batch else 0
-    if str(device) == "cpu" and batches >= 2:
+    if str(device) == "cpu" and batches >= 2 and motion_s >= CPU_SPLIT_MIN_MOTION_S:
         return max(1, min(cpus, AUTO_MAX_WORKERS, batches))
     if clip_count < AUTO_MIN_CLIPS:
         return 1

@@ -520,8 +520,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         warn: ``fn(line)`` told when the worlds are halved after an out-of-memory error (default: stderr).
         workers: processes for the per-clip host stages (preprocess and input metrics; selection and
             output metrics), ``pipeline.clip_workers``; None: on CPU one per batch of ``batch`` clips up to
-            the CPUs (at most 8) when there are two batches or more, else 1 below 256 clips, else up to 8
-            CPUs. On CPU they also simulate the batches (of ``batch`` worlds) in parallel, one env per batch,
+            the CPUs (at most 8) when there are two batches or more and 300 s of motion or more, else 1
+            below 256 clips, else up to 8 CPUs. On CPU they also simulate the batches (of ``batch`` worlds) in parallel, one env per batch,
             with the results of a single process (:func:`simulate`).
 
     Returns:
@@ -550,7 +550,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     torch.manual_seed(int(seed))
     metrics_on = metric_device(device)
     try:
-        procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch))
+        motion_s = sum(m.frame_count / m.fps for m in motions)
+        procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch), motion_s=motion_s)
     except ValueError as err:
         raise InputError("--workers", str(err)) from None
     with clip_workers.ClipPool(procs) as pool:
