@@ -92,12 +92,11 @@ def set_breakdown(path: Path) -> dict:
     from morph_warp.motion.motion import Motion
 
     data = refined.read_refined(path)
-    motions = refined.read(path)
     clips = {}
-    for clip, motion in zip(data.clips, motions):
+    for clip in data.clips:
         if not clip.accepted:
             continue
-        row = clip_breakdown(motion)
+        row = clip_breakdown(clip.refined_motion())
         row["report_skate_mm"] = float(clip.metrics_refined["skate_mm"])
         given = clip_breakdown(Motion(joints=clip.input_joints, fps=clip.fps, name=clip.name))
         row.update({f"input_{k}": v for k, v in given.items()})

@@ -521,8 +521,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         workers: processes for the per-clip host stages (preprocess and input metrics; selection and
             output metrics), ``pipeline.clip_workers``; None: on CPU one per batch of ``batch`` clips up to
             the CPUs (at most 8) when there are two batches or more and 300 s of motion or more, else 1
-            below 256 clips, else up to 8 CPUs. On CPU they also simulate the batches (of ``batch`` worlds) in parallel, one env per batch,
-            with the results of a single process (:func:`simulate`).
+            below 256 clips, else up to 8 CPUs. On CPU they also simulate the batches (of ``batch``
+            worlds) in parallel, one env per batch, with the results of a single process (:func:`simulate`).
 
     Returns:
         A :class:`RefineResult`.
@@ -549,8 +549,8 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
     chunk, overlap = chunks.chunk_frames(chunk_s, chunk_overlap_s, control_hz)
     torch.manual_seed(int(seed))
     metrics_on = metric_device(device)
+    motion_s = sum(m.frame_count / m.fps for m in motions)
     try:
-        motion_s = sum(m.frame_count / m.fps for m in motions)
         procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch), motion_s=motion_s)
     except ValueError as err:
         raise InputError("--workers", str(err)) from None
