@@ -100,6 +100,24 @@ def named_path(value: str) -> tuple[str, Path]:
     return name, Path(path)
 
 
+def named_paths(value: str) -> tuple[str, list[str]]:
+    """argparse type of a ``NAME=PATH[,PATH...]`` argument -> (name, [path, ...]) (empty items dropped)."""
+    import argparse
+
+    name, sep, joined = value.partition("=")
+    paths = [p for p in joined.split(",") if p]
+    if not sep or not name or not paths:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH[,PATH...], got {value!r}")
+    return name, paths
+
+
+def add_set_argument(ap) -> None:
+    """The repeatable ``--set NAME=PATH[,PATH...]`` flag of the benchmarks that compare named sets of motion files
+    or directories; ``args.set`` is a list of (name, [path, ...])."""
+    ap.add_argument("--set", action="append", required=True, type=named_paths, metavar="NAME=PATH[,PATH...]",
+                    help="a named set of motion files or directories (repeatable)")
+
+
 def add_rollout_arguments(ap) -> None:
     """The flags of the benchmarks that simulate clips from frame 0 with a trained policy (as refine does):
     --checkpoint, --motions, --device, --batch."""

@@ -58,8 +58,7 @@ def frames_share(result) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
-    ap.add_argument("--set", action="append", required=True, metavar="NAME=PATH[,PATH...]",
-                    help="a named set of motion files or directories (repeatable)")
+    _report.add_set_argument(ap)
     ap.add_argument("--contact", nargs="+", type=parse_contact, default=[(0.02, 2), (0.0083, 4)],
                     metavar="TIMECONST:SUBSTEPS",
                     help="contact time constants (s) and solver substeps to compare (default 0.02:2 0.0083:4)")
@@ -77,9 +76,8 @@ def main() -> int:
     init_warp()
     policy = load_policy(args.checkpoint, device=args.device)
     rows, records = [], []
-    for item in args.set:
-        name, _, paths = item.partition("=")
-        motions = read_inputs(expand_inputs(paths.split(",")), None, None)
+    for name, paths in args.set:
+        motions = read_inputs(expand_inputs(paths), None, None)
         for timeconst, substeps in args.contact:
             probe = with_contact(policy, timeconst, substeps)
             start = time.perf_counter()
@@ -87,7 +85,7 @@ def main() -> int:
             seconds = time.perf_counter() - start
             summary = result.summary()
             refined = summary["refined_accepted"]
-            record = {"set": name, "paths": paths.split(","), "contact_timeconst_s": timeconst, "substeps": substeps,
+            record = {"set": name, "paths": paths, "contact_timeconst_s": timeconst, "substeps": substeps,
                       "clips": summary["clips"], "accepted": summary["accepted"],
                       "mpjpe_mm_accepted": summary["mpjpe_mm_accepted"], "frames_simulated": frames_share(result),
                       "refined_accepted": refined, "seconds": seconds,

@@ -68,8 +68,7 @@ def clip_limit_stats(clip: dict, skeleton, limits: np.ndarray) -> tuple[dict, np
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", action="append", required=True, metavar="NAME=PATH[,PATH...]",
-                    help="a named set of motion files or directories (repeatable)")
+    _report.add_set_argument(ap)
     ap.add_argument("--control-hz", type=float, default=30.0, help="reference rate, as the env's (default 30)")
     ap.add_argument("--top", type=int, default=8, help="hinges listed per set, most often outside first (default 8)")
     ap.add_argument("--name", default="reference_limits", help="results file benchmarks/results/NAME.json")
@@ -83,9 +82,8 @@ def main() -> int:
 
     limits, axes, names = default_hinge_limits(), default_hinge_axes(), smpl_skeleton().names
     rows, sets = [], []
-    for item in args.set:
-        name, _, paths = item.partition("=")
-        motions = load_motions([str(p) for p in expand_inputs(paths.split(","))])
+    for name, paths in args.set:
+        motions = load_motions([str(p) for p in expand_inputs(paths)])
         clips, outside, frames = [], np.zeros(limits.shape[:2]), 0
         for m in motions:
             stats, counts = clip_limit_stats(prepare_clip(m, args.control_hz), m.skeleton, limits)
@@ -105,7 +103,7 @@ def main() -> int:
                    "jump_steps": float(np.mean([c["jump_steps"] for c in clips])),
                    "jumps_real": sum(c["jumps_real"] for c in clips),
                    "jumps_representation": sum(c["jumps_representation"] for c in clips)}
-        sets.append({"set": name, "paths": paths.split(","), **summary, "most_outside": worst, "per_clip": clips})
+        sets.append({"set": name, "paths": paths, **summary, "most_outside": worst, "per_clip": clips})
         rows.append([name, summary["clips"], summary["hinges_outside"], summary["mean_excess_deg"],
                      summary["clipped_body_error_mm"], summary["worst_clip_error_mm"], summary["jump_steps"],
                      f"{summary['jumps_real']} / {summary['jumps_representation']}",

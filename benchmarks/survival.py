@@ -62,8 +62,7 @@ def zero_action_policy(policy):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True, help="policy checkpoint (training checkpoint or exported policy)")
-    ap.add_argument("--set", action="append", required=True, metavar="NAME=PATH[,PATH...]",
-                    help="a named set of motion files or directories (repeatable)")
+    _report.add_set_argument(ap)
     ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
     ap.add_argument("--worlds", type=int, default=64, help="parallel worlds (default 64)")
     ap.add_argument("--steps", type=int, default=150, help="policy steps per controller and set (default 150: 5 s)")
@@ -95,11 +94,10 @@ def main() -> int:
     cfg = dataclasses.replace(start_policy.env_config, world_count=args.worlds, hard_negative=False, random_start=True,
                               auto_reset=True, seed=args.seed)
     rows, records = [], []
-    for item in args.set:
-        name, _, paths = item.partition("=")
-        motions = load_motions([str(p) for p in expand_inputs(paths.split(","))], max_tilt_deg=policy.max_tilt_deg)
+    for name, paths in args.set:
+        motions = load_motions([str(p) for p in expand_inputs(paths)], max_tilt_deg=policy.max_tilt_deg)
         reference = build_reference(motions, cfg.control_hz)
-        record = {"set": name, "paths": paths.split(","), "clips": reference.clip_count}
+        record = {"set": name, "paths": paths, "clips": reference.clip_count}
         for who in ("zero", "policy"):
             env = ImitationEnv(reference, cfg, device=args.device)
             zeros = torch.zeros((args.worlds, env.actions.shape[1]), device=env.actions.device)

@@ -113,3 +113,13 @@ def test_prepared_reference_arrays_travel_as_float32_and_join_to_the_same_refere
     for k in FRAME_ARRAYS:
         np.testing.assert_array_equal(getattr(joined, k), getattr(direct, k))
     np.testing.assert_array_equal(joined.clip_length, direct.clip_length)
+
+
+def test_without_a_batch_the_python_api_uses_the_devices_default_as_the_cli_does(tiny_checkpoint, monkeypatch):
+    from morph_warp.pipeline import refine
+    from morph_warp.pipeline.policy import load_policy
+
+    monkeypatch.setitem(refine.BATCH_BY_DEVICE, "cpu", 2)
+    assert refine.default_batch("cpu") == 2
+    result = refine.refine_motions(_clips(), load_policy(tiny_checkpoint), workers=1)
+    assert result.stats["worlds"] == 2

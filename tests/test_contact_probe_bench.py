@@ -20,6 +20,18 @@ def test_contact_argument_parses_and_rejects():
             P.parse_contact(bad)
 
 
+def test_the_set_flag_gives_a_name_and_its_paths_and_rejects_a_set_without_either(capsys):
+    """``--set`` is the shared flag of contact_probe, survival and reference_limits (``_report.add_set_argument``)."""
+    ap = argparse.ArgumentParser()
+    P._report.add_set_argument(ap)
+    args = ap.parse_args(["--set", "shared=a/mdm_dance,a/mdm_text", "--set", "walks=w,"])
+    assert args.set == [("shared", ["a/mdm_dance", "a/mdm_text"]), ("walks", ["w"])]
+    for bad in ("a/mdm_dance", "=a", "shared=", "shared=,"):
+        with pytest.raises(SystemExit):
+            ap.parse_args(["--set", bad])
+        assert "expected NAME=PATH[,PATH...]" in capsys.readouterr().err
+
+
 def test_frames_share_counts_the_frames_simulated_of_all_frames():
     sims = [SimpleNamespace(body_q=np.zeros((10, 24, 7)), reference_pos=np.zeros((10, 24, 3))),
             SimpleNamespace(body_q=np.zeros((5, 24, 7)), reference_pos=np.zeros((30, 24, 3)))]

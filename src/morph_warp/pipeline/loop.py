@@ -304,9 +304,8 @@ def train_refiner(cfg: LoopConfig, k: int, round_dir: Path, samples_path: Path, 
 def _refine(cfg: LoopConfig, policy, motions, log, what: str):
     from tqdm import tqdm
 
-    from morph_warp.pipeline.refine import default_batch, refine_motions
+    from morph_warp.pipeline.refine import refine_motions
 
-    batch = cfg.batch if cfg.batch is not None else default_batch(cfg.device)
     bar = tqdm(total=len(motions), desc=f"refining {what}", unit="clip", file=sys.stderr, leave=False,
                disable=len(motions) < 8)
 
@@ -315,7 +314,7 @@ def _refine(cfg: LoopConfig, policy, motions, log, what: str):
             bar.update(count)
 
     try:
-        result = refine_motions(motions, policy, device=cfg.device, batch=batch, tau_m=cfg.tau, seed=cfg.seed,
+        result = refine_motions(motions, policy, device=cfg.device, batch=cfg.batch, tau_m=cfg.tau, seed=cfg.seed,
                                 progress=progress)
     finally:
         bar.close()

@@ -45,7 +45,6 @@ from morph_warp.errors import InputError
 from morph_warp.pipeline.chunks import DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S
 
 DEFAULT_TAU_M = 0.5
-DEFAULT_BATCH = 256
 # worlds of a batch when the user gives none: a GPU keeps gaining from more worlds up to thousands
 # (benchmarks/RESULTS.md, env throughput on an H100: 1,024 worlds step at 38% of the rate of 16,384), a CPU core does
 # not: Warp runs a CPU kernel on one core, so on CPU smaller batches spread over worker processes use the other cores
@@ -337,7 +336,7 @@ def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, batc
     return [clip for batch, _ in done for clip in batch], sum(overflow for _, overflow in done)
 
 
-def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: int = 0, record: bool = False,
+def simulate(reference, policy, device="cpu", batch: int | None = None, seed: int = 0, record: bool = False,
              progress=None, world_count: int | None = None, pool=None) -> tuple[list[SimulatedClip], dict]:
     """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
 
@@ -345,7 +344,8 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
         reference: ``sim.reference.ReferenceClips`` at the policy's control rate.
         policy: a ``pipeline.policy.Policy``.
         device: simulation device ("cpu", "cuda", "cuda:N").
-        batch: worlds simulated in parallel (the env has min(batch, clip count) worlds).
+        batch: worlds simulated in parallel (the env has min(batch, clip count) worlds); None: the device's
+            default (:func:`default_batch`).
         seed: seed of the env's random stream.
         record: also keep the reward terms and env MPJPE of every frame (for a rerun recording).
         progress: optional ``fn(newly_done)`` told how many more clips finished simulating (every few steps).
@@ -375,6 +375,7 @@ def simulate(reference, policy, device="cpu", batch: int = DEFAULT_BATCH, seed: 
     from morph_warp.sim.env import ImitationEnv
 
     wp.config.enable_backward = False
+    batch = default_batch(device) if batch is None else batch
     clip_count = reference.clip_count
     worlds = max(1, min(int(batch), clip_count)) if world_count is None else max(1, int(world_count))
     step = min(worlds, max(1, int(batch)))
@@ -495,7 +496,7 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
     )
 
 
-def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
+def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
                    record: bool = False, progress=None, world_count: int | None = None,
                    chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S,
                    warn=None, workers: int | None = None) -> RefineResult:
@@ -505,7 +506,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         motions: input ``Motion`` clips (Z-up metres, at least 4 frames each).
         policy: a ``pipeline.policy.Policy`` (on the torch device matching ``device``).
         device: simulation device.
-        batch: parallel worlds per batch.
+        batch: parallel worlds per batch; None: the device's default (:func:`default_batch`, as the CLI's).
         tau_m: imitation-selection threshold, metres (0 keeps every input).
         seed: seeds torch and the env's random stream.
         record: keep per-frame reward terms and env MPJPE in ``RefineResult.simulated`` (for rerun).
@@ -542,6 +543,7 @@ def refine_motions(motions, policy, device="cpu", batch: int = DEFAULT_BATCH, ta
         raise InputError(None, "no clips to refine")
     if not (math.isfinite(tau_m) and tau_m >= 0):
         raise InputError("--tau", f"must be a number >= 0, got {tau_m}")
+    batch = default_batch(device) if batch is None else batch
     if int(batch) < 1:
         raise InputError("--batch", f"must be >= 1, got {batch}")
     report = progress or (lambda stage, count: None)
