@@ -39,7 +39,7 @@ if str(HERE) not in sys.path:
 
 import _report  # noqa: E402
 
-from morph_warp.kernels.skate import CONTACT_EPS_M  # noqa: E402
+from morph_warp.kernels.skate import CONTACT_EPS_M, contact_mean_step  # noqa: E402
 from morph_warp.motion import quat  # noqa: E402
 from morph_warp.motion.surface import foot_lowest_points  # noqa: E402
 
@@ -64,14 +64,8 @@ def skate_parts(shapes, body_transforms: np.ndarray, eps: float = CONTACT_EPS_M)
     local = quat.rotate(quat.conjugate(r[:-1]), q[:-1] - p[:-1])
     carried = p[1:] + quat.rotate(r[1:], local)
     ok = (q[:-1, :, 2] <= eps) & (q[1:, :, 2] <= eps)  # (T-1, K)
-    count = ok.sum(axis=1)
-
-    def per_transition(d: np.ndarray) -> np.ndarray:
-        length = np.linalg.norm(d[..., :2], axis=-1)
-        return np.where(count > 0, (length * ok).sum(axis=1) / np.maximum(count, 1), 0.0)
-
-    return {"skate": per_transition(q[1:] - q[:-1]), "slip": per_transition(carried - q[:-1]),
-            "roll": per_transition(q[1:] - carried), "contact": count}
+    return {"skate": contact_mean_step(q[1:] - q[:-1], ok), "slip": contact_mean_step(carried - q[:-1], ok),
+            "roll": contact_mean_step(q[1:] - carried, ok), "contact": ok.sum(axis=1)}
 
 
 def clip_breakdown(motion) -> dict:

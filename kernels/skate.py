@@ -83,13 +83,26 @@ def skate_per_transition(points, eps: float = CONTACT_EPS_M, device="cpu") -> np
     return skate_warp(arr, eps).numpy()
 
 
+def contact_mean_step(displacement, contact) -> np.ndarray:
+    """Per transition, the mean horizontal length of the displacements of the points in contact (0 where none is).
+
+    Args:
+        displacement: (T-1, K, 3) point displacements over each transition, metres (only x, y are used).
+        contact: (T-1, K) bool, the points that count (in contact at both ends of the transition).
+
+    Returns:
+        (T-1,) float64 metres per transition.
+    """
+    step = np.linalg.norm(np.asarray(displacement, dtype=np.float64)[..., :2], axis=-1)
+    count = contact.sum(axis=-1)
+    total = np.where(contact, step, 0.0).sum(axis=-1)
+    return np.where(count > 0, total / np.maximum(count, 1), 0.0)
+
+
 def skate_per_transition_numpy(points, eps: float = CONTACT_EPS_M) -> np.ndarray:
     """Numpy reference of :func:`skate_per_transition` (float64)."""
     p = np.asarray(points, dtype=np.float64)
     if p.shape[0] < 2:
         return np.zeros(0)
     contact = (p[:-1, :, 2] <= eps) & (p[1:, :, 2] <= eps)
-    step = np.linalg.norm(p[1:, :, :2] - p[:-1, :, :2], axis=-1)
-    count = contact.sum(axis=-1)
-    total = np.where(contact, step, 0.0).sum(axis=-1)
-    return np.where(count > 0, total / np.maximum(count, 1), 0.0)
+    return contact_mean_step(p[1:] - p[:-1], contact)
