@@ -49,7 +49,8 @@ class PPOConfig:
     update, evaluation and refine on a GPU. Their outputs, the losses and Adam stay float32, so the stored and the
     recomputed log-probabilities of one rollout agree; on CPU the networks stay float32. Off: float32 (with TF32
     matrix products where train's tf32 is on). For the PPO update's time (15% of an H200 iteration,
-    benchmarks/RESULTS.md); not yet measured on a GPU, nor its effect on learning"""
+    benchmarks/RESULTS.md). On an H100 at 16,384 worlds it cut the update 0.41 -> 0.33 s an iteration, 201k -> 207k env
+    steps/s (benchmarks/train_breakdown.py); its effect on learning is not measured"""
 
     def __post_init__(self):
         for name in ("steps_per_env", "epochs", "minibatches"):
