@@ -61,3 +61,19 @@ def test_refine_without_checkpoint_uses_the_bundled_policy(tmp_path):
     with np.load(out) as z:
         assert len(z.files) > 0
     assert "IFR" in stdout
+
+
+def test_policy_actions_ignore_the_tf32_flag_and_restore_it():
+    policy = load_policy(bundled_checkpoint())
+    seen = []
+    hook = policy.actor_critic.actor.register_forward_pre_hook(
+        lambda module, args: seen.append(torch.backends.cuda.matmul.allow_tf32))
+    before = torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = True
+    try:
+        actions = policy.act(torch.zeros(3, policy.observation_size))
+        assert torch.backends.cuda.matmul.allow_tf32 is True  # train's setting survives a refine in its process
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = before
+        hook.remove()
+    assert seen == [False] and actions.shape == (3, policy.action_size) and actions.dtype == torch.float32

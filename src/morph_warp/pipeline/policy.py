@@ -73,11 +73,21 @@ class Policy:
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """Mean actions (N, act_dim) float32 for raw observations (N, obs_dim) (normalised here)."""
-        x = obs.to(self.device, torch.float32)
-        if self.normalizer is not None:
-            x = self.normalizer(x)
-        return self.actor_critic.act_inference(x)
+        """Mean actions (N, act_dim) float32 for raw observations (N, obs_dim) (normalised here).
+
+        The matrix products run in full float32 whatever torch's TF32 flag says (train turns it on for its own
+        networks), so training's evaluation, refine, and a refine in the process that trained (``loop``) compute
+        the same actions. On an H100 the flag alone changed which shared clips one policy completed, 7 or 8 of 14
+        (benchmarks/RESULTS.md). A bf16 policy's layers still run in bfloat16 on CUDA (``PPOConfig.bf16``)."""
+        tf32 = torch.backends.cuda.matmul.allow_tf32
+        torch.backends.cuda.matmul.allow_tf32 = False
+        try:
+            x = obs.to(self.device, torch.float32)
+            if self.normalizer is not None:
+                x = self.normalizer(x)
+            return self.actor_critic.act_inference(x)
+        finally:
+            torch.backends.cuda.matmul.allow_tf32 = tf32
 
 
 def _layer_sizes(state: dict) -> tuple[int, int]:
