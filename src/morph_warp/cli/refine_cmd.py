@@ -57,7 +57,9 @@ def add_parser(sub) -> None:
                    help="policy checkpoint (a checkpoint.pt of morph-warp train); default: the bundled assets/default_policy.pt")
     p.add_argument("--device", default="cpu", help="simulation and policy device: cpu, cuda, cuda:N (default: cpu)")
     p.add_argument("--batch", type=int, default=None,
-                   help=f"clips simulated in parallel worlds (default: {BATCH_DEFAULT_TEXT}; at most the clip count)")
+                   help=f"clips simulated in parallel worlds (default: {BATCH_DEFAULT_TEXT}; at most the clip count). On a GPU "
+                        "the other clips of a batch can change a clip's result slightly (rounding order), so "
+                        "keep --batch to reproduce a run")
     p.add_argument("--tau", type=float, default=0.5,
                    help="imitation selection: keep the refined motion when its MPJPE to the input is below this, "
                         "metres (default: 0.5)")
