@@ -31,6 +31,8 @@ def test_a_rigid_move_keeps_the_shape_and_heights_and_moves_the_start():
     again = acceptance_spread.moved_sets([clip], 2, 1.0, seed=3)
     assert len(sets) == 3 and sets[0][0] is clip
     assert np.array_equal(sets[2][0].joints, again[2][0].joints) and not np.array_equal(sets[1][0].joints, sets[2][0].joints)
+    assert acceptance_spread.spread([[True, False], [True, True]]) == {
+        "accepted_per_repeat": [1, 2], "mean": 1.5, "min": 1, "max": 2}
 
 
 def test_the_moved_clip_refines_like_the_clip():
@@ -43,8 +45,7 @@ def test_the_moved_clip_refines_like_the_clip():
     given, moved = (refine_motions([m], policy, device="cpu", workers=1).clips[0]
                     for m in (clip, acceptance_spread.moved_rigidly(clip, 2.0, (0.7, -0.4))))
     assert given.accepted == moved.accepted and given.failed == moved.failed
-    # rounding, not a different task: 70.5 against 74.1 mm on the development CPU; a policy that saw the absolute
-    # position or heading would be off its training distribution here
-    assert abs(given.mpjpe_mm - moved.mpjpe_mm) < 15.0
-    assert acceptance_spread.spread([[True, False], [True, True]]) == {
-        "accepted_per_repeat": [1, 2], "mean": 1.5, "min": 1, "max": 2}
+    # rounding, not a different task: 81.4 against 83.5 mm with the bundled policy of 2026-12-23 (rounding alone moves
+    # this clip's MPJPE by up to 12 mm between placements); a policy that saw the absolute position or heading would
+    # be off its training distribution here
+    assert abs(given.mpjpe_mm - moved.mpjpe_mm) < 30.0

@@ -81,6 +81,13 @@ def test_rotate_heading_turns_everything(walk):
         assert b[key] == pytest.approx(a[key], rel=1e-3, abs=1e-3)
 
 
+def test_rotate_heading_turns_the_root_of_a_joint_only_clip(walk):
+    joint_only = walk.copy(rotations=None)  # joints and a root path, no rotations
+    r = rotate_heading(joint_only, 0.7)
+    assert r.rotations is None and r.root_translation is not None
+    assert np.allclose(r.root_translation, rotate_heading(walk, 0.7).root_translation, atol=1e-9)
+
+
 def test_change_speed_resamples(walk):
     fast = change_speed(walk, 2.0)
     slow = change_speed(walk, 0.5)

@@ -13,7 +13,7 @@ def _run(*args, cwd):
 
 def test_start_then_wait_until_it_ends(tmp_path):
     (tmp_path / "extra.txt").write_text("the run's own log\n")
-    start = _run("start", "job.log", "bash", "-c", "echo first; sleep 3; echo second; exit 4", cwd=tmp_path)
+    start = _run("start", "job.log", "bash", "-c", "echo first; sleep 8; echo second; exit 4", cwd=tmp_path)
     assert start.returncode == 0 and "started pid" in start.stdout
     again = _run("start", "job.log", "true", cwd=tmp_path)
     assert again.returncode == 2 and "still running" in again.stderr  # one command per log
@@ -23,6 +23,15 @@ def test_start_then_wait_until_it_ends(tmp_path):
     done = _run("wait", "job.log", "30", "extra.txt", cwd=tmp_path)
     assert done.returncode == 0 and time.time() - t < 20
     assert "second" in done.stdout and "exit 4" in done.stdout and "the run's own log" in done.stdout
+
+
+def test_a_command_killed_with_its_wrapper_is_reported(tmp_path):
+    assert _run("start", "job.log", "sleep", "30", cwd=tmp_path).returncode == 0
+    pid = int((tmp_path / "job.log.pid").read_text())
+    subprocess.run(["kill", "-9", "--", f"-{pid}"], check=False)  # its whole process session
+    time.sleep(1)
+    gone = _run("wait", "job.log", "5", cwd=tmp_path)
+    assert gone.returncode == 1 and "without its exit line" in gone.stderr
 
 
 def test_bad_use_exits_2(tmp_path):

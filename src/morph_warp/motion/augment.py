@@ -100,6 +100,7 @@ def rotate_heading(motion: Motion, angle: float, pivot=None) -> Motion:
     if motion.rotations is not None:
         rotations = motion.rotations.astype(np.float64).copy()
         rotations[:, 0] = quat.multiply(q, rotations[:, 0])
+    if motion.root_translation is not None:  # a joint-only clip may carry one too: it turns with the joints
         root = centre + quat.rotate(q, motion.root_translation.astype(np.float64) - centre)
     return motion.copy(joints=joints, rotations=rotations, root_translation=root,
                        source=_recorded(motion, op="rotate_heading", angle=float(angle)))
