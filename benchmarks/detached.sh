@@ -7,7 +7,8 @@
 #                                                          # lines of LOG and of each FILE (e.g. a run's log.txt)
 #
 # `wait` exits 0 once the command has ended (its exit status is the last line of LOG: "exit N"), 3 while it still
-# runs, 1 when it is gone without that line (killed with its wrapper). One training run over several calls this way has no per-call restart (no compile, no resume dip): e.g.
+# runs, 1 when it is gone without that line (killed with its wrapper). One training run over several calls this way
+# has no per-call restart (no compile, no resume dip): e.g.
 #   bash benchmarks/detached.sh start W.log env MINUTES=21 WORK=W bash benchmarks/sweep_and_refine.sh data OUT stiff3
 #   bash benchmarks/detached.sh wait W.log 570 W/runs/stiff3/log.txt     # again until it exits 0
 set -uo pipefail

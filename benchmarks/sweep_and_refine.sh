@@ -26,8 +26,8 @@
 #   stiff  initw4 with --env.contact-timeconst-s 0.0083 --env.substeps 4 (a stiffer floor contact at 240 Hz, for
 #          issue 6's Penetrate; twice the default's solver steps per env step, 4/3 of the bundled policy's)
 #   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at
-#          180 Hz: 1.5 times the solver steps; trained 18 minutes, then 21 more, it is the bundled policy; continuing it with this
-#          arm keeps its contact)
+#          180 Hz: 1.5 times the solver steps; trained 18 minutes, then 21 more, it is the bundled policy;
+#          continuing it with this arm keeps its contact)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
