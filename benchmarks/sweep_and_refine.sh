@@ -18,7 +18,7 @@
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 #   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
-#   init   --init default --init-critic-iterations 20 (continue the bundled policy, trained by this script's kl10
+#   init   --init INIT --init-critic-iterations 20 (continue the bundled policy or INIT, trained by this script's kl10
 #          arm, then its init, initw4 and stiff3 arms: its actor, normaliser, settings (now stiff3's contact) and last
 #          learning rate; a new critic learns alone first)
 #   initw4 init with --motion-weights 4 4 1 (the shared dance and text clips drawn 4 times as often as the
@@ -37,7 +37,9 @@
 # and runs, default a new temporary folder), RESUME (1:
 # continue the named arms' runs in WORK for MINUTES more, e.g. only the best one of a first call, at the whole device's
 # rate; the clips already in WORK are kept), REFINE (0: skip the refines after training, e.g. in the middle calls of a
-# long run whose policy is refined only at the end; the exported policy and curves are still written; default 1).
+# long run whose policy is refined only at the end; the exported policy and curves are still written; default 1), INIT
+# (the policy the init arms start from: default, the bundled one, or a policy file such as a kept candidate,
+# benchmarks/policies/stiff_418.pt).
 # The training set is the shared clips plus PROC_COUNT procedural clips (`morph-warp generate --count PROC_COUNT
 # --artifacts random --clean-share 0.5 --seed 1`; 32 as in the H100 sweeps of benchmarks/RESULTS.md).
 set -euo pipefail
@@ -45,7 +47,7 @@ set -euo pipefail
 DATA=$1 OUT=$2; shift 2
 ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
-RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=${REFINE:-1}
+RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=${REFINE:-1} INIT=${INIT:-default}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1"
@@ -54,11 +56,11 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
                 [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25"
                 [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference"
-                [init]="--init default --init-critic-iterations 20"
-                [initw4]="--init default --init-critic-iterations 20 --motion-weights 4 4 1"
-                [stiff]="--init default --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
-                [stiff3]="--init default --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
-                [initrr]="--init default --init-critic-iterations 20 --env.max-root-drift-m 1.0")
+                [init]="--init $INIT --init-critic-iterations 20"
+                [initw4]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1"
+                [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
+                [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
+                [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }

@@ -57,9 +57,11 @@ def add_parser(sub) -> None:
                    help="policy checkpoint (a checkpoint.pt of morph-warp train); default: the bundled assets/default_policy.pt")
     p.add_argument("--device", default="cpu", help="simulation and policy device: cpu, cuda, cuda:N (default: cpu)")
     p.add_argument("--batch", type=int, default=None,
-                   help=f"clips simulated in parallel worlds (default: {BATCH_DEFAULT_TEXT}; at most the clip count). On a GPU "
-                        "the other clips of a batch can change a clip's result slightly (rounding order), so "
-                        "keep --batch to reproduce a run")
+                   help=f"clips simulated in parallel worlds (default: {BATCH_DEFAULT_TEXT}; at most the clip count). On CPU "
+                        "the same inputs, --batch and --seed give the same output bit for bit. On a GPU they do not: "
+                        "the physics kernels sum in no fixed order (MuJoCo Warp), so a clip's result changes a "
+                        "little from run to run and with the other clips of its batch, and a borderline clip can "
+                        "pass one run and fail the next")
     p.add_argument("--tau", type=float, default=0.5,
                    help="imitation selection: keep the refined motion when its MPJPE to the input is below this, "
                         "metres (default: 0.5)")
