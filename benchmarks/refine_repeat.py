@@ -78,7 +78,7 @@ def main() -> int:
             rows.append([set_name, r, "on" if tf32 else "off", run["accepted"], f"{run['bit_equal_clips']}/{len(clips)}",
                          run["max_mpjpe_diff_mm"], ", ".join(run["verdict_changed"]) or "-"])
         torch.backends.cuda.matmul.allow_tf32 = False
-        records.append({"set": set_name, "paths": paths, "clips": len(clips), "runs": runs})
+        records.append({"set": set_name, "paths": [Path(x).name for x in paths], "clips": len(clips), "runs": runs})
     _report.print_table(["set", "run", "TF32", "accepted", "bit-equal to run 0", "max MPJPE diff mm",
                          "verdict changed"], rows)
     payload = {"benchmark": "refine_repeat", **_report.environment(args.device),

@@ -49,6 +49,8 @@ ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
 RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=${REFINE:-1} INIT=${INIT:-default}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
+[ "$INIT" = default ] || [ -f "$INIT" ] || { echo "error: INIT=$INIT: no such policy file" >&2; exit 2; }
+printf -v INIT '%q' "$INIT"  # the arms' flags are split like a shell line (train_sweep.py: shlex)
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
