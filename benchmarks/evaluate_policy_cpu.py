@@ -29,10 +29,27 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results"
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import _report  # noqa: E402
 
 SETS = {"walks": ["--count", "8", "--labels", "walk", "--artifacts", "none", "--seed", "7"],
         "held": ["--count", "200", "--artifacts", "random", "--clean-share", "0.5", "--seed", "2"]}
 """``morph-warp generate`` flags of the two procedural test sets of benchmarks/RESULTS.md."""
+REFINED_SETS = ("shared", "walks", "held200")
+SPREADS = ((["--repeats", "4"], ""), (["--repeats", "5", "--seed", "1"], "_seed1"))
+"""``acceptance_spread.py`` flags and results-name suffix of the two spreads: 1 + 4 and 1 + 5 placements."""
+
+
+def refine_name(set_name: str, label: str) -> str:
+    """Results-file name (no ``.json``) of the CPU refine report of ``set_name`` by the policy ``label``."""
+    return f"refine_{set_name}_cpu_{label}"
+
+
+def spread_name(label: str, suffix: str) -> str:
+    """Results-file name of one of the policy ``label``'s placement spreads of the shared clips."""
+    return f"acceptance_spread_shared_cpu_{label}{suffix}"
 
 
 def sanitize(text: str, replacements: list[tuple[str, str]]) -> str:
@@ -103,21 +120,22 @@ def evaluate(args) -> None:
             _run([*cli, "generate", "--out", str(work / set_name), *flags])
     shared = [str(data / "mdm_dance"), str(data / "mdm_text")]
     inputs = {"shared": shared, "walks": [str(work / "walks" / "clips")], "held200": [str(work / "held" / "clips")]}
+    written = []
     for set_name, paths in inputs.items():
+        written.append(refine_name(set_name, args.name))
         _run([*cli, "refine", *paths, str(work / f"refined_{set_name}.npz"), "--checkpoint", str(ckpt), "--device", "cpu",
-              "--json", str(RESULTS / f"refine_{set_name}_cpu_{args.name}.json")])
+              "--json", str(RESULTS / f"{written[-1]}.json")])
     spread_set = f"shared={shared[0]},{shared[1]}"
-    for extra, suffix in ((["--repeats", "4"], ""), (["--repeats", "5", "--seed", "1"], "_seed1")):
+    for extra, suffix in SPREADS:
+        written.append(spread_name(args.name, suffix))
         _run([py, str(HERE / "acceptance_spread.py"), "--checkpoint", f"{args.name}={ckpt}", "--set", spread_set, *extra,
-              "--name", f"acceptance_spread_shared_cpu_{args.name}{suffix}"])
-    reports = [f"{args.name}={RESULTS / f'refine_held200_cpu_{args.name}.json'}"]
-    if args.baseline and (RESULTS / f"refine_held200_cpu_{args.baseline}.json").is_file():
-        reports.insert(0, f"{args.baseline}={RESULTS / f'refine_held200_cpu_{args.baseline}.json'}")
+              "--name", written[-1]])
+    held_reports = [(label, RESULTS / f"{refine_name('held200', label)}.json") for label in (args.baseline, args.name) if label]
+    written.append(f"refine_by_category_{args.name}")
     _run([py, str(HERE / "refine_by_category.py"), "--manifest", str(work / "held" / "manifest.json"),
-          *[x for r in reports for x in ("--report", r)], "--name", f"refine_by_category_{args.name}"])
+          *[x for label, path in held_reports if path.is_file() for x in ("--report", f"{label}={path}")],
+          "--name", written[-1]])
 
-    written = [f"refine_{s}_cpu_{args.name}" for s in inputs] + [f"acceptance_spread_shared_cpu_{args.name}{x}"
-                                                                  for x in ("", "_seed1")] + [f"refine_by_category_{args.name}"]
     replacements = [(str(work / "held"), "HELD"), (str(work / "walks"), "WALKS"), (str(work), "OUT"), (str(data), "data")]
     if ROOT not in ckpt.parents:
         replacements.append((str(ckpt.parent), "CKPT"))
@@ -128,19 +146,16 @@ def evaluate(args) -> None:
 
 def print_table(name: str, baseline: str | None) -> None:
     """Every set of ``name``'s results files (and ``baseline``'s, first), one row each."""
-    sys.path.insert(0, str(HERE))
-    import _report
-
     rows = []
     for label in [baseline, name] if baseline else [name]:
-        for set_name in ("shared", "walks", "held200"):
-            report = _load(f"refine_{set_name}_cpu_{label}")
+        for set_name in REFINED_SETS:
+            report = _load(refine_name(set_name, label))
             if report is None:
                 continue
             s = set_summary(report)
             rows.append([label, set_name, f"{s['accepted']}/{s['clips']}", s["mpjpe_mm"], s["penetrate_mm"], s["float_mm"],
                          s["skate_mm"], s["seconds"]])
-        spreads = [_load(f"acceptance_spread_shared_cpu_{label}{x}") for x in ("", "_seed1")]
+        spreads = [_load(spread_name(label, suffix)) for _, suffix in SPREADS]
         if all(spreads):
             rows.append([label, "shared, 10 placements", placements_mean([r["results"][0] for r in spreads]),
                          "-", "-", "-", "-", "-"])

@@ -63,6 +63,7 @@ def main() -> int:
     wp.config.log_level = wp.LOG_WARNING
     policy = load_policy(args.checkpoint or bundled_checkpoint(), device=args.device)
     rows, records = [], []
+    tf32_before = torch.backends.cuda.matmul.allow_tf32
     for set_name, paths in args.set:
         clips = read_inputs(expand_inputs(paths))
         results, runs = [], []
@@ -77,8 +78,8 @@ def main() -> int:
             runs.append(run)
             rows.append([set_name, r, "on" if tf32 else "off", run["accepted"], f"{run['bit_equal_clips']}/{len(clips)}",
                          run["max_mpjpe_diff_mm"], ", ".join(run["verdict_changed"]) or "-"])
-        torch.backends.cuda.matmul.allow_tf32 = False
         records.append({"set": set_name, "paths": [Path(x).name for x in paths], "clips": len(clips), "runs": runs})
+    torch.backends.cuda.matmul.allow_tf32 = tf32_before
     _report.print_table(["set", "run", "TF32", "accepted", "bit-equal to run 0", "max MPJPE diff mm",
                          "verdict changed"], rows)
     payload = {"benchmark": "refine_repeat", **_report.environment(args.device),
