@@ -13,6 +13,8 @@
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
 #   kl10w4 --ppo.desired-kl 0.1 --motion-weights 4 4 1 (from scratch, the shared clips drawn 4 times as often as the
 #          procedural ones: issue 4's 30 minutes from scratch, e.g. WORLDS=16384 PROC_COUNT=256 over several calls)
+#   kl10s16 --ppo.desired-kl 0.1 --ppo.steps-per-env 16 (from scratch: half the rollout, so twice the updates a minute;
+#          checkpoints and evaluations every 40 and 50 iterations, the same minutes apart as the other arms' 20 and 25)
 #   kl10ff --ppo.desired-kl 0.1 --env.velocity-feedforward
 #   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
@@ -53,6 +55,7 @@ RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=
 printf -v INIT '%q' "$INIT"  # the arms' flags are split like a shell line (train_sweep.py: shlex)
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1"
+                [kl10s16]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
                 [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
@@ -63,10 +66,12 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")
+# checkpoints and evaluations of an arm, in iterations (the flags come after the arm's, so they would override its own)
+declare -A EVERY=([kl10s16]="--checkpoint-every 40 --eval-every 50")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
-  CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every 20 --eval-every 25")
+  CONFIGS+=(--config "$arm=${FLAGS[$arm]} ${EVERY[$arm]:---checkpoint-every 20 --eval-every 25}")
 done
 WORK=${WORK:-$(mktemp -d)}
 mkdir -p "$OUT" "$WORK"
