@@ -8,6 +8,14 @@ category); each ``--report`` is the ``--json`` report of a ``morph-warp refine``
 them), named for the table. Prints, per category and report, the clips accepted of those refined and the mean
 MPJPE of the accepted ones, and writes ``benchmarks/results/<--name>.json``. With ``--train-manifest`` (the
 training set's ``manifest.json``) a column counts each category's clips in training.
+
+A ``--report`` may also be a training run's evaluation: its ``metrics.json`` (``last_eval``) or a curve file of
+``benchmarks/results`` (``final_eval_per_clip``). Its clips count as accepted when imitated to the end from frame 0,
+with the MPJPE of their evaluation. The shared clips of a training set are in no manifest: ``--other shared`` counts
+such clips under that name instead of stopping.
+
+    python benchmarks/refine_by_category.py --manifest PROC/manifest.json --report kl10=RUN/metrics.json \
+        --other shared --name train_eval_by_category
 """
 
 from __future__ import annotations
@@ -30,14 +38,26 @@ def categories(manifest: dict) -> dict[str, str]:
     return {clip["name"]: clip["category"] for clip in manifest["clips"]}
 
 
-def by_category(report: dict, category_of: dict[str, str]) -> dict[str, dict]:
+def as_refine_report(doc: dict) -> dict:
+    """``doc`` as a refine report (``{"clips": [{"name", "accepted", "mpjpe_mm"}, ...]}``): a refine ``--json``
+    report as it is; a training evaluation (``metrics.json``'s ``last_eval["eval/per_clip"]`` or a curve file's
+    ``final_eval_per_clip``, name -> [completed 0/1, MPJPE mm, share of frames survived]) with "accepted" for
+    imitated to the end."""
+    if "clips" in doc:
+        return doc
+    per_clip = doc["final_eval_per_clip"] if "final_eval_per_clip" in doc else doc["last_eval"]["eval/per_clip"]
+    return {"clips": [{"name": name, "accepted": bool(v[0]), "mpjpe_mm": float(v[1])} for name, v in per_clip.items()]}
+
+
+def by_category(report: dict, category_of: dict[str, str], other: str | None = None) -> dict[str, dict]:
     """Per category of ``category_of``: ``clips`` refined, ``accepted``, ``mpjpe_mm_accepted`` (mean, None when none
-    was accepted) of a refine report's clips. A clip the manifest does not name is a ValueError."""
+    was accepted) of a refine report's clips. A clip the manifest does not name counts under ``other``; with
+    ``other`` None it is a ValueError."""
     rows: dict[str, dict] = collections.defaultdict(lambda: {"clips": 0, "accepted": 0, "_errors": []})
     for clip in report["clips"]:
-        if clip["name"] not in category_of:
+        if clip["name"] not in category_of and other is None:
             raise ValueError(f"clip {clip['name']!r} of the report is not in the manifest")
-        row = rows[category_of[clip["name"]]]
+        row = rows[category_of.get(clip["name"], other)]
         row["clips"] += 1
         if clip["accepted"]:
             row["accepted"] += 1
@@ -53,14 +73,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--manifest", required=True, type=Path, help="manifest.json of the refined procedural clips")
     ap.add_argument("--report", required=True, action="append", type=_report.named_path, metavar="NAME=PATH",
-                    help="a refine --json report of those clips, named for the table (repeatable)")
+                    help="a refine --json report of those clips, or a training run's metrics.json or curve file "
+                         "(accepted: imitated to the end), named for the table (repeatable)")
+    ap.add_argument("--other", default=None, metavar="NAME",
+                    help="count clips the manifest does not name (e.g. a training set's shared clips) under NAME "
+                         "(default: such a clip is an error)")
     ap.add_argument("--train-manifest", type=Path, default=None,
                     help="manifest.json of the procedural training clips: adds their count per category")
     ap.add_argument("--name", default="refine_by_category", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args(argv)
 
     category_of = categories(json.loads(args.manifest.read_text()))
-    tables = {name: by_category(json.loads(path.read_text()), category_of) for name, path in args.report}
+    try:
+        tables = {name: by_category(as_refine_report(json.loads(path.read_text())), category_of, args.other)
+                  for name, path in args.report}
+    except ValueError as err:
+        print(f"error: {err} (--other NAME counts such clips)", file=sys.stderr)
+        return 2
     trained = (collections.Counter(categories(json.loads(args.train_manifest.read_text())).values())
                if args.train_manifest else None)
     first = next(iter(tables.values()))

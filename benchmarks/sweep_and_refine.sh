@@ -7,7 +7,8 @@
 #
 # DATA is the folder holding the shared generator outputs (mdm_dance/, mdm_text/); OUT receives the sweep's
 # table (train_sweep_<NAME>.json), the best policy (best_policy.pt), the best run's history and curves
-# (best_history.jsonl, best_curves.png) and the refine reports (refine_*.json).
+# (best_history.jsonl, best_curves.png), its final metrics with each clip's evaluation (best_metrics.json: per
+# category with benchmarks/refine_by_category.py --other shared) and the refine reports (refine_*.json).
 # ARMs name configs of the sweep (default: base kl10 kl30):
 #   base   the defaults                         kl10   --ppo.desired-kl 0.1
 #   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
@@ -100,6 +101,7 @@ stage "swept; best run: $BEST"
 python3 "$HERE/../scripts/export_policy.py" "$WORK/runs/$BEST/checkpoint.pt" "$OUT/best_policy.pt" \
   --rename "$WORK/=RUNS/" --rename "$DATA/=data/"
 cp "$WORK/runs/$BEST/history.jsonl" "$OUT/best_history.jsonl"
+cp "$WORK/runs/$BEST/metrics.json" "$OUT/best_metrics.json"  # with every clip's final evaluation
 [ -f "$WORK/runs/$BEST/curves.png" ] && cp "$WORK/runs/$BEST/curves.png" "$OUT/best_curves.png"
 
 refine_with() {  # refine_with POLICY NAME INPUT...: OUT/refine_NAME.json (POLICY "bundled": the bundled policy)

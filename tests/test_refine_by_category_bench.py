@@ -60,3 +60,19 @@ def test_a_category_only_a_later_report_has_gets_its_own_row(tmp_path, capsys, m
     rows = {line.split()[0]: line.split()[1:] for line in capsys.readouterr().out.splitlines()[2:]}
     assert rows["walk"] == ["1/1", "40.0", "0/1", "-"]
     assert rows["run"] == ["0/0", "-", "1/1", "80.0"]
+
+
+def test_a_training_evaluation_counts_clips_imitated_to_the_end():
+    metrics = {"last_eval": {"eval/per_clip": {"a": [1, 60.0, 1.0], "b": [0, 200.0, 0.4], "x": [1, 50.0, 1.0]}}}
+    curve = {"final_eval_per_clip": metrics["last_eval"]["eval/per_clip"]}
+    for doc in (metrics, curve):
+        table = R.by_category(R.as_refine_report(doc), R.categories(MANIFEST), other="shared")
+        assert table["run"] == {"clips": 2, "accepted": 1, "mpjpe_mm_accepted": 60.0}
+        assert table["shared"] == {"clips": 1, "accepted": 1, "mpjpe_mm_accepted": 50.0}
+
+
+def test_main_exits_2_on_a_clip_missing_from_the_manifest_without_other(tmp_path, capsys):
+    (tmp_path / "m.json").write_text(json.dumps(MANIFEST))
+    (tmp_path / "e.json").write_text(json.dumps({"final_eval_per_clip": {"z": [1, 50.0, 1.0]}}))
+    assert R.main(["--manifest", str(tmp_path / "m.json"), "--report", f"e={tmp_path / 'e.json'}"]) == 2
+    assert "'z'" in capsys.readouterr().err

@@ -37,6 +37,7 @@ FOREFOOT_PITCH = 0.4  # running lands on the forefoot, heel up (radians)
 START_DELAY_S = 0.12
 MAX_TURN_RATE = {"walk": 2.5, "run": 2.0}  # rad/s, peak; faster turns twist the stance hip past its range
 SMOOTHSTEP_PEAK = 1.875  # peak / mean slope of the quintic smoothstep
+RISE_S = {"walk": 0.6, "run": 0.9}  # seconds from rest to full pace (and back), at most 0.4 of the stepping time
 
 
 def turn_duration(turn: float, style: str) -> float:
@@ -105,7 +106,7 @@ def locomotion(
     t_stop = lifts[-1] + 0.5 * swing
 
     # pelvis: heading and velocity command in the heading frame
-    rise = min(0.9 if style == "run" else 0.6, 0.4 * (t_stop - t0))
+    rise = min(RISE_S[style], 0.4 * (t_stop - t0))
     pace = ramp(t, t0, t0 + rise) * (1.0 - ramp(t, t_stop - rise, t_stop))
     distance = np.concatenate([[0.0], np.cumsum(0.5 * (pace[1:] + pace[:-1]) * speed * dt)])
     w0 = t0 + START_DELAY_S + turn_window[0] * (t_stop - t0 - START_DELAY_S)
