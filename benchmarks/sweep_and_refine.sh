@@ -16,6 +16,8 @@
 #          procedural ones: issue 4's 30 minutes from scratch, e.g. WORLDS=16384 PROC_COUNT=256 over several calls)
 #   kl10s16 --ppo.desired-kl 0.1 --ppo.steps-per-env 16 (from scratch: half the rollout, so twice the updates a minute;
 #          checkpoints and evaluations every 40 and 50 iterations, the same minutes apart as the other arms' 20 and 25)
+#   kl10s16f25 kl10s16 with --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0, where the
+#          evaluation and refine start and where the runs are left behind)
 #   kl10ff --ppo.desired-kl 0.1 --env.velocity-feedforward
 #   kl10kv3 --ppo.desired-kl 0.1 --env.k-vel 3
 #   kl10slip --ppo.desired-kl 0.1 --env.w-slip 0.2 (the contact-slip term)
@@ -57,6 +59,7 @@ printf -v INIT '%q' "$INIT"  # the arms' flags are split like a shell line (trai
 declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
                 [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1"
                 [kl10s16]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16"
+                [kl10s16f25]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
                 [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
                 [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
                 [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
@@ -68,7 +71,7 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 # checkpoints and evaluations of an arm, in iterations (the flags come after the arm's, so they would override its own)
-declare -A EVERY=([kl10s16]="--checkpoint-every 40 --eval-every 50")
+declare -A EVERY=([kl10s16]="--checkpoint-every 40 --eval-every 50" [kl10s16f25]="--checkpoint-every 40 --eval-every 50")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }

@@ -1,5 +1,6 @@
 """benchmarks/detached.sh: a command started in its own process session, waited for in later calls."""
 
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -28,7 +29,12 @@ def test_start_then_wait_until_it_ends(tmp_path):
 def test_a_command_killed_with_its_wrapper_is_reported(tmp_path):
     assert _run("start", "job.log", "sleep", "30", cwd=tmp_path).returncode == 0
     pid = int((tmp_path / "job.log.pid").read_text())
-    subprocess.run(["kill", "-9", "--", f"-{pid}"], check=False)  # its whole process session
+    # `start` returns as soon as the wrapper is forked: wait until it leads its own process group (setsid has run;
+    # on a loaded machine that took longer than the kill below, which then found no such group)
+    deadline = time.time() + 10
+    while time.time() < deadline and os.getpgid(pid) != pid:
+        time.sleep(0.05)
+    subprocess.run(["kill", "-9", "--", f"-{pid}"], check=True)  # its whole process session
     time.sleep(1)
     gone = _run("wait", "job.log", "5", cwd=tmp_path)
     assert gone.returncode == 1 and "without its exit line" in gone.stderr

@@ -27,3 +27,18 @@ def test_run_indices_are_the_clips_whose_category_is_run():
         assert generate_clip(seed=2, index=i).source["category"] == "run"
     first_other = next(i for i in range(40) if i not in R.run_indices(2, 40, 40))
     assert generate_clip(seed=2, index=first_other).source["category"] != "run"
+
+
+def test_trailing_measures_the_pelvis_behind_along_the_travel():
+    t = np.arange(40, dtype=np.float64)
+    reference = np.zeros((40, 2, 3))
+    reference[:, :, 0] = 0.1 * t[:, None]  # travels +x at 0.1 m a frame
+    reference[:, :, 2] = 0.9
+    body_q = np.zeros((30, 2, 7))
+    body_q[:, :, 0] = 0.05 * t[:30, None]  # half as fast, so 1.45 m behind at frame 29
+    body_q[:, :, 2] = 0.3  # and down
+    out = R.trailing(body_q, reference, skip=10)
+    assert abs(out["trail_m"] - (2.9 - 1.45)) < 1e-9
+    assert out["pelvis_height_m"] == 0.3 and out["reference_pelvis_height_m"] == 0.9
+    assert abs(out["path_ratio"] - 0.5) < 1e-9
+    assert R.trailing(body_q[:11], reference, skip=10)["path_ratio"] is None
