@@ -70,12 +70,13 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
                 [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")
-# checkpoints and evaluations of an arm, in iterations (the flags come after the arm's, so they would override its own)
-declare -A EVERY=([kl10s16]="--checkpoint-every 40 --eval-every 50" [kl10s16f25]="--checkpoint-every 40 --eval-every 50")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
-  CONFIGS+=(--config "$arm=${FLAGS[$arm]} ${EVERY[$arm]:---checkpoint-every 20 --eval-every 25}")
+  # checkpoints and evaluations every 20 and 25 iterations of the default 32-step rollout: an arm with shorter
+  # rollouts gets proportionally more iterations between them, so they stay the same minutes apart
+  steps=32; [[ ${FLAGS[$arm]} =~ --ppo\.steps-per-env\ ([0-9]+) ]] && steps=${BASH_REMATCH[1]}
+  CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every $(( 20 * 32 / steps )) --eval-every $(( 25 * 32 / steps ))")
 done
 WORK=${WORK:-$(mktemp -d)}
 mkdir -p "$OUT" "$WORK"
