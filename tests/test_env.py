@@ -430,3 +430,40 @@ def test_velocity_feedforward_targets_the_reference_rates():
         if on:
             assert np.abs(expect).max() > 0.5, "the running clip's hinges move"
         assert not target[:, :lay.hinge_dof_start].any(), "the free root is not driven"
+
+
+def test_preloaded_step_modules_are_loaded_and_kept_by_the_step(env):
+    """The env's constructor loaded every module of ``sim.kernel_preload.STEP_MODULES`` on its device (each name
+    resolves at the pinned Newton and Warp), and stepping launches the same builds: none is compiled again."""
+    import warp as wp
+
+    from morph_warp.sim import kernel_preload
+
+    modules = kernel_preload.step_modules()
+    assert {m.name for m in modules} == set(kernel_preload.STEP_MODULES)
+    context = wp.get_device("cpu").context
+
+    def builds():
+        return {m.name: {k: id(e) for k, e in m.execs.items() if k[0] == context} for m in modules}
+
+    before = builds()
+    assert all(before.values()), [name for name, b in before.items() if not b]
+    env.actions.zero_()
+    env.step()
+    assert builds() == before
+    assert env.preload_s >= 0.0
+
+
+def test_compile_workers_variable(monkeypatch):
+    from morph_warp.sim import kernel_preload
+
+    monkeypatch.setenv(kernel_preload.WORKERS_VARIABLE, "3")
+    assert kernel_preload.default_workers() == 3
+    monkeypatch.setenv(kernel_preload.WORKERS_VARIABLE, "0")
+    assert kernel_preload.preload("cpu") < 1.0  # 0: nothing loaded up front
+    for bad in ("-1", "two"):
+        monkeypatch.setenv(kernel_preload.WORKERS_VARIABLE, bad)
+        with pytest.raises(ValueError, match=kernel_preload.WORKERS_VARIABLE):
+            kernel_preload.default_workers()
+    monkeypatch.delenv(kernel_preload.WORKERS_VARIABLE)
+    assert 1 <= kernel_preload.default_workers() <= kernel_preload.MAX_WORKERS
