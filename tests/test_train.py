@@ -114,6 +114,28 @@ def test_evaluation_every_k_iterations_matches_evaluating_the_checkpoint(first_r
         assert share == 1.0 if done else 0.0 < share < 1.0
 
 
+def test_one_evaluator_for_policy_after_policy_matches_new_envs(first_run):
+    """Training keeps one env for all its evaluations (``ClipEvaluator``): evaluating iteration 1's networks in
+    between leaves iteration 2's results exactly those of an env of their own, and the env is built once."""
+    from morph_warp.pipeline.evaluate import ClipEvaluator, evaluate_clips
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.train import load_motions
+    from morph_warp.sim.reference import build_reference
+
+    d = first_run["dir"]
+    second, first = load_policy(d / "checkpoint.pt"), load_policy(d / "checkpoint.prev.pt")
+    assert (first.iteration, second.iteration) == (1, 2)
+    reference = build_reference(load_motions([SAMPLE]), second.env_config.control_hz)
+    evaluator = ClipEvaluator(reference)
+    runs = [evaluator(second)]
+    env = evaluator.env
+    runs += [evaluator(first), evaluator(second)]
+    assert evaluator.env is env
+    fresh = [evaluate_clips(reference, p) for p in (second, first, second)]
+    assert runs == fresh
+    assert runs[0]["eval/per_clip"] != runs[1]["eval/per_clip"] or runs[0]["eval/mpjpe_mm"] != runs[1]["eval/mpjpe_mm"]
+
+
 def test_checkpoint_loads_with_weights_only_and_holds_everything(first_run):
     from morph_warp.prior import MotionVAE
 

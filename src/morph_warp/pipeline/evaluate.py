@@ -18,7 +18,8 @@ def clip_mpjpe_m(sim) -> float:
 
 
 def evaluate_clips(reference, policy, device="cpu", batch: int = 256, seed: int = 0) -> dict:
-    """Simulate every clip of ``reference`` from frame 0 with the policy's mean action.
+    """Simulate every clip of ``reference`` from frame 0 with the policy's mean action (in a new env; training's
+    repeated evaluations keep one in a :class:`ClipEvaluator`).
 
     Args:
         reference: ``sim.reference.ReferenceClips`` at the policy rate.
@@ -36,9 +37,33 @@ def evaluate_clips(reference, policy, device="cpu", batch: int = 256, seed: int 
         over its few frames, so MPJPE alone ranks such a policy too well), ``eval/clips``, and
         ``eval/per_clip``: {clip name: [completed (0/1), mpjpe mm, survived share]}.
     """
-    from morph_warp.pipeline.refine import simulate
+    return ClipEvaluator(reference, device=device, batch=batch, seed=seed)(policy)
 
-    sims, _ = simulate(reference, policy, device=device, batch=batch, seed=seed)
+
+class ClipEvaluator:
+    """:func:`evaluate_clips` of one ``reference`` for one policy after another, in one env built at the first call
+    and kept while the policies share an env config (a new one is built when it changes). Each call's results equal
+    those of :func:`evaluate_clips` in a new env (its worlds restart from their reference states); the env's build
+    and, on CUDA, its graph capture are paid once instead of at every evaluation of a training run."""
+
+    def __init__(self, reference, device="cpu", batch: int = 256, seed: int = 0):
+        self.reference, self.device, self.batch, self.seed = reference, device, int(batch), int(seed)
+        self.env = None
+        self._env_config = None
+
+    def __call__(self, policy) -> dict:
+        from morph_warp.pipeline.refine import simulate, simulation_env
+
+        worlds = max(1, min(self.batch, self.reference.clip_count))
+        if self.env is None or policy.env_config != self._env_config:
+            self.env = simulation_env(self.reference, policy, self.device, worlds, self.seed)
+            self._env_config = policy.env_config
+        sims, _ = simulate(self.reference, policy, device=self.device, batch=self.batch, seed=self.seed, env=self.env)
+        return _summary(self.reference.names, sims)
+
+
+def _summary(names, sims) -> dict:
+    """:func:`evaluate_clips`'s dict of simulated clips (in reference order, named ``names``)."""
     done = [not s.failed for s in sims]
     errors = [1000.0 * clip_mpjpe_m(s) for s in sims]
     kept = [e for e, ok in zip(errors, done) if ok]
@@ -50,5 +75,5 @@ def evaluate_clips(reference, policy, device="cpu", batch: int = 256, seed: int 
         "eval/survived": float(np.mean(survived)),
         "eval/clips": len(sims),
         "eval/per_clip": {name: [int(ok), round(e, 1), round(f, 3)]
-                          for name, ok, e, f in zip(reference.names, done, errors, survived)},
+                          for name, ok, e, f in zip(names, done, errors, survived)},
     }

@@ -303,6 +303,20 @@ def _check_policy_fits(env, policy) -> None:
                                       f"actions; this humanoid has {env.observation_size} and {env.action_size}")
 
 
+def simulation_env(reference, policy, device, worlds: int, seed: int):
+    """The env :func:`simulate` runs ``reference`` in: ``worlds`` worlds of the policy's env config for
+    simulating from frame 0 (:func:`_env_config`), built with Warp's backward passes off (nothing here
+    differentiates). Raises InputError when the policy does not fit it."""
+    import warp as wp
+
+    from morph_warp.sim.env import ImitationEnv
+
+    wp.config.enable_backward = False
+    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
+    _check_policy_fits(env, policy)
+    return env
+
+
 def simulate_batch_alone(reference, policy, device: str, worlds: int, seed: int, record: bool) -> tuple[list[SimulatedClip], int]:
     """One batch of :func:`simulate` in an env of its own: every clip of ``reference`` (at most ``worlds``)
     in an env of ``worlds`` worlds. A worker process of :func:`simulate` runs this; its results equal those
@@ -310,14 +324,9 @@ def simulate_batch_alone(reference, policy, device: str, worlds: int, seed: int,
     reference states at each batch, so an env that simulated other batches before gives the same numbers).
     Returns (its SimulatedClips, world-steps whose solver capacity overflowed)."""
     import torch
-    import warp as wp
-
-    from morph_warp.sim.env import ImitationEnv
 
     torch.set_num_threads(1)  # one core per worker: the pool's processes share the machine
-    wp.config.enable_backward = False
-    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
-    _check_policy_fits(env, policy)
+    env = simulation_env(reference, policy, device, worlds, seed)
     ids = np.arange(reference.clip_count)
     clips = _simulate_batch(env, policy, _batch_clips(ids, worlds), len(ids), record)
     return clips, env.take_overflow_steps()
@@ -337,7 +346,7 @@ def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, batc
 
 
 def simulate(reference, policy, device="cpu", batch: int | None = None, seed: int = 0, record: bool = False,
-             progress=None, world_count: int | None = None, pool=None) -> tuple[list[SimulatedClip], dict]:
+             progress=None, world_count: int | None = None, pool=None, env=None) -> tuple[list[SimulatedClip], dict]:
     """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
 
     Args:
@@ -358,6 +367,9 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
             the workers run the policy on one torch thread, which would matter only if torch's CPU matrix
             products rounded differently by thread count), in about 1/processes of the time (Warp runs a
             CPU kernel on one core). ``env_build_s`` is then 0 and the builds are in ``simulate_s``.
+        env: optional env of :func:`simulation_env` for these ``reference``, ``policy``, world count and ``seed``,
+            built by an earlier call and used again (``env_build_s`` 0): its worlds restart from their reference
+            states at each batch, so the results equal those of a new env (training's evaluations keep one).
 
     Returns:
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
@@ -372,8 +384,6 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
     """
     import warp as wp
 
-    from morph_warp.sim.env import ImitationEnv
-
     wp.config.enable_backward = False
     batch = default_batch(device) if batch is None else batch
     clip_count = reference.clip_count
@@ -387,8 +397,11 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
                                                       progress)
         return results, {"env_build_s": 0.0, "simulate_s": time.perf_counter() - t0, "worlds": worlds,
                          "trajectory_frames": buffer_frames, "overflow_world_steps": overflow, "simulate_parts": {}}
-    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
-    _check_policy_fits(env, policy)
+    if env is None:
+        env = simulation_env(reference, policy, device, worlds, seed)
+    elif (env.world_count, env.reference.clip_count) != (worlds, clip_count):
+        raise ValueError(f"the given env has {env.world_count} worlds and {env.reference.clip_count} clips; this call "
+                         f"needs {worlds} and {clip_count}")
     t1 = time.perf_counter()
     results: list[SimulatedClip] = []
     times: dict = {}

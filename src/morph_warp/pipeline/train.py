@@ -12,7 +12,8 @@ and at the end; the one it replaces is kept as ``checkpoint.prev.pt``; see
 :mod:`morph_warp.pipeline.checkpoint`), ``history.jsonl`` (one JSON object per iteration, the
 runner's statistics plus ``overflow_world_steps`` (solver capacity overflows), ``weight_min``, ``weight_max`` and ``weight_spread`` (max/min) of the
 hard-negative weights and ``elapsed_s``, and every ``eval_every`` iterations the ``eval/*`` keys of
-:func:`morph_warp.pipeline.evaluate.evaluate_clips`; continued on resume), and at the end ``curves.png`` and
+:func:`morph_warp.pipeline.evaluate.evaluate_clips` (in one env kept for the run, ``ClipEvaluator``) with ``eval_s``,
+its wall seconds; continued on resume), and at the end ``curves.png`` and
 ``metrics.json`` (with the last evaluation's per-clip results in ``last_eval`` and its iteration in
 ``last_eval_iteration``; a run of at least ``eval_every`` iterations that was not stopped by Ctrl-C evaluates its
 final networks too). With ``rerun`` set, rollouts of the trained policy are recorded to that ``.rrd`` file.
@@ -394,16 +395,16 @@ def _quiet(*_args, **_kwargs) -> None:
     """The log of ranks other than 0."""
 
 
-def _evaluate(reference, runner, env_cfg, cfg) -> dict:
-    """``pipeline.evaluate.evaluate_clips`` of the runner's current networks (mean actions)."""
+def _evaluate(evaluator, runner, env_cfg) -> dict:
+    """``evaluator`` (a ``pipeline.evaluate.ClipEvaluator``, one env for every evaluation of the run) of the runner's
+    current networks (mean actions)."""
     import torch
 
-    from morph_warp.pipeline.evaluate import evaluate_clips
     from morph_warp.pipeline.policy import Policy
 
     policy = Policy(actor_critic=runner.actor_critic, normalizer=runner.normalizer, env_config=env_cfg, config={},
                     path=None, iteration=runner.iteration, env_steps=runner.env_steps, device=torch.device(runner.device))
-    return evaluate_clips(reference, policy, device=cfg.device, batch=4096, seed=cfg.seed)
+    return evaluator(policy)
 
 
 def _eval_line(what: str, iteration: int, ev: dict) -> str:
@@ -451,6 +452,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
                                                 save_checkpoint)
     from morph_warp.pipeline.config_dicts import config_to_dict
     from morph_warp.pipeline.curves import plot_curves
+    from morph_warp.pipeline.evaluate import ClipEvaluator
     from morph_warp.prior import MotionVAE, PriorReward, train_vae
     from morph_warp.rl.runner import OnPolicyRunner
     from morph_warp.sim.env import ImitationEnv
@@ -551,6 +553,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
         log(f"iterations {runner.iteration + 1}-{critic_only_until}: only the critic is trained")
     ckpt_path = out / "checkpoint.pt"
     last_eval, last_eval_iteration = None, None
+    evaluator = ClipEvaluator(reference, device=cfg.device, batch=4096, seed=cfg.seed)  # its env is built at first use
     saved_at = start_iteration if checkpoint else None
     started = time.perf_counter()
     deadline = None if cfg.minutes is None else started + 60.0 * cfg.minutes
@@ -571,9 +574,11 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             stats["weight_spread"] = stats["weight_max"] / stats["weight_min"]
             stats["elapsed_s"] = time.perf_counter() - started
             if main and cfg.eval_every and runner.iteration % cfg.eval_every == 0:
-                last_eval = _evaluate(reference, runner, env_cfg, cfg)
+                eval_started = time.perf_counter()
+                last_eval = _evaluate(evaluator, runner, env_cfg)
                 last_eval_iteration = runner.iteration
                 stats.update({k: v for k, v in last_eval.items() if k != "eval/per_clip"})
+                stats["eval_s"] = time.perf_counter() - eval_started
                 log(_eval_line("eval", runner.iteration, last_eval))
             row = _json_safe(stats)
             if main:
@@ -608,7 +613,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     # after Ctrl-C, which wants a quick stop, and in runs shorter than one evaluation period)
     if (main and cfg.eval_every and not interrupted and runner.iteration % cfg.eval_every != 0
             and runner.iteration - start_iteration >= cfg.eval_every):
-        last_eval = _evaluate(reference, runner, env_cfg, cfg)
+        last_eval = _evaluate(evaluator, runner, env_cfg)
         last_eval_iteration = runner.iteration
         log(_eval_line("final eval", runner.iteration, last_eval))
     weights = env.weights.detach().cpu().numpy()
