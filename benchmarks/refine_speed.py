@@ -81,6 +81,7 @@ def main(argv=None) -> int:
     workers = result.stats["workers"]
     host = f"{workers} process" + ("es" if workers > 1 else "")
     rows = [(f"prepare ({host})", tm["prepare_s"]), ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
+            ("input metrics, waited for after simulate", tm["input_metrics_wait_s"]),
             (f"metrics + selection ({host})", tm["metrics_s"]), ("whole refine call", wall)]
     print(f"{len(motions)} clips, {motion_s:.0f} s of motion, {result.stats['units']} simulated units in "
           f"{result.stats['worlds']} worlds (batch {args.batch}), {_report.card_name(args.device)}")

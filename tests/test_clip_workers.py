@@ -78,6 +78,35 @@ def test_bad_worker_count_is_an_input_error(tiny_checkpoint):
         refine_motions(_clips(1), load_policy(tiny_checkpoint), workers=0)
 
 
+def test_a_submitted_map_works_while_the_caller_does_and_keeps_order():
+    """``ClipPool.submit`` starts the work at once in the worker processes (refine's input metrics run during the
+    simulation): the caller is free while they sleep, and the results come back in order; without workers it runs
+    when the result is asked for."""
+    import time
+
+    with clip_workers.ClipPool(2) as pool:
+        pool.map(time.sleep, [(0.0,), (0.0,)])  # the processes are up
+        t0 = time.perf_counter()
+        pending = pool.submit(_slow_square, [(i,) for i in range(4)])
+        submitted = time.perf_counter() - t0
+        time.sleep(2.0)  # the caller's own work; meanwhile the workers sleep 4 x 0.3 s (1.2 s even in one process)
+        ticks = []
+        t1 = time.perf_counter()
+        assert pending.result(lambda: ticks.append(1)) == [0, 1, 4, 9]
+        waited = time.perf_counter() - t1
+    assert submitted < 0.5 and waited < 0.5 and len(ticks) == 4
+    with clip_workers.ClipPool(1) as pool:
+        pending = pool.submit(_slow_square, [(3,), (4,)])
+        assert pending.result() == [9, 16]
+
+
+def _slow_square(x):
+    import time
+
+    time.sleep(0.3)
+    return x * x
+
+
 def test_an_input_error_crosses_from_a_worker_unchanged():
     import pickle
 
@@ -99,16 +128,16 @@ def test_a_dead_worker_is_a_one_line_error():
 
 
 def test_prepared_reference_arrays_travel_as_float32_and_join_to_the_same_reference():
-    """``prepare_input`` sends the reference arrays back from a worker as float32 (half the bytes to unpickle in the
-    parent); joined, they are bit for bit the reference that ``build_reference`` makes from the float64 arrays."""
+    """``prepare_reference`` sends the reference arrays back from a worker as float32 (half the bytes to unpickle in
+    the parent); joined, they are bit for bit the reference that ``build_reference`` makes from the float64 arrays."""
     from morph_warp.motion.preprocess import preprocess
-    from morph_warp.pipeline.refine import prepare_input
+    from morph_warp.pipeline.refine import prepare_reference
     from morph_warp.sim.reference import FRAME_ARRAYS, build_reference, join_clips
 
     clips = _clips(2)
-    done = [prepare_input(m, 10.0, 30.0) for m in clips]
-    assert all(part[k].dtype == np.float32 for _, part, _ in done for k in FRAME_ARRAYS)
-    joined = join_clips([part for _, part, _ in done], [pre.name for pre, _, _ in done], 30.0)
+    done = [prepare_reference(m, 10.0, 30.0) for m in clips]
+    assert all(part[k].dtype == np.float32 for _, part in done for k in FRAME_ARRAYS)
+    joined = join_clips([part for _, part in done], [pre.name for pre, _ in done], 30.0)
     direct = build_reference([preprocess(m, max_tilt_deg=10.0)[0] for m in clips], 30.0)
     for k in FRAME_ARRAYS:
         np.testing.assert_array_equal(getattr(joined, k), getattr(direct, k))

@@ -78,24 +78,44 @@ class ClipPool:
             items: a list of argument tuples.
             progress: optional ``fn()`` called once per finished item.
         """
+        return self.submit(fn, items).result(progress)
+
+    def submit(self, fn, items) -> "PendingMap":
+        """:meth:`map` started now and collected later with ``PendingMap.result``: with worker processes they work
+        on it meanwhile (refine computes the input metrics while this process simulates); without, it runs in
+        this process when the result is asked for."""
+        if self._pool is None or len(items) <= 1:
+            return PendingMap(fn, items, None, self.workers)
+        chunk = max(1, len(items) // (4 * self.workers))
+        # Executor.map submits every chunk at once; the iterator only collects
+        return PendingMap(fn, items, self._pool.map(_call, [(fn, item) for item in items], chunksize=chunk), self.workers)
+
+
+class PendingMap:
+    """A :meth:`ClipPool.submit` in flight; :meth:`result` once."""
+
+    def __init__(self, fn, items, results, workers: int):
+        self._fn, self._items, self._results, self._workers = fn, items, results, workers
+
+    def result(self, progress=None) -> list:
+        """The results in order (blocking until the last); ``progress()`` is called once per item collected."""
         tick = progress or (lambda: None)
         out = []
-        if self._pool is None or len(items) <= 1:
-            for item in items:
-                out.append(fn(*item))
+        if self._results is None:
+            for item in self._items:
+                out.append(self._fn(*item))
                 tick()
             return out
         from concurrent.futures.process import BrokenProcessPool
 
         from morph_warp.errors import InputError
 
-        chunk = max(1, len(items) // (4 * self.workers))
         try:
-            for result in self._pool.map(_call, [(fn, item) for item in items], chunksize=chunk):
+            for result in self._results:
                 out.append(result)
                 tick()
         except BrokenProcessPool:
-            raise InputError("--workers", f"a worker process of {self.workers} died (killed for memory?); "
+            raise InputError("--workers", f"a worker process of {self._workers} died (killed for memory?); "
                                           "try fewer --workers or a smaller --batch") from None
         return out
 

@@ -97,7 +97,8 @@ class RefineResult:
         simulated: the per-clip simulations (policy rate), in input order.
         tau_m: the imitation-selection threshold used (metres).
         control_hz: the policy rate (Hz).
-        timings: wall seconds of ``prepare_s``, ``env_build_s``, ``simulate_s``, ``metrics_s``, ``total_s``.
+        timings: wall seconds of ``prepare_s``, ``env_build_s``, ``simulate_s``, ``input_metrics_wait_s`` (waiting for
+            the input metrics after the simulation), ``metrics_s`` (selection), ``total_s``.
         settings: run settings (checkpoint, device, batch, worlds, chunking, seed...) for the output file's metadata.
         stats: simulation sizes: ``worlds`` (parallel worlds of the env that ran), ``units`` (clips and
             chunks simulated), ``chunked_clips`` (clips cut into chunks), ``trajectory_frames`` (most
@@ -462,20 +463,25 @@ def _metrics_or_none(motion, device: str = "cpu", fk=None) -> dict | None:
     return motion_metrics(motion, device=device, fk=fk) if motion.frame_count >= MIN_FRAMES else None
 
 
-def prepare_input(motion, max_tilt_deg: float, control_hz: float, metric_device: str = "cpu"):
-    """(preprocessed motion, its reference arrays at ``control_hz`` (``sim.reference.prepare_clip``, as float32),
-    input metrics) of one input clip (``motion.preprocess``, ``metrics.motion_metrics``).
+def prepare_reference(motion, max_tilt_deg: float, control_hz: float):
+    """(preprocessed motion, its reference arrays at ``control_hz`` (``sim.reference.prepare_clip``, as float32)) of
+    one input clip (``motion.preprocess``): what the simulation needs.
 
     The reference arrays leave as float32, the precision ``sim.reference.join_clips`` keeps of them anyway (so the
     reference is the same bit for bit): from a worker process they cross a pipe to the parent, which unpickles
     every clip's alone, and in float64 a 10 s clip's were 1.1 MB (benchmarks/RESULTS.md)."""
-    from morph_warp.metrics import motion_metrics
     from morph_warp.motion.preprocess import preprocess
     from morph_warp.sim import reference
 
     pre = preprocess(motion, max_tilt_deg=max_tilt_deg)[0]
-    parts = {k: v.astype(np.float32) for k, v in reference.prepare_clip(pre, control_hz).items()}
-    return pre, parts, motion_metrics(motion, device=metric_device)
+    return pre, {k: v.astype(np.float32) for k, v in reference.prepare_clip(pre, control_hz).items()}
+
+
+def input_metrics(motion, metric_device: str = "cpu") -> dict:
+    """``metrics.motion_metrics`` of an input clip as given (the "before" of the report), on ``metric_device``."""
+    from morph_warp.metrics import motion_metrics
+
+    return motion_metrics(motion, device=metric_device)
 
 
 def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau_m: float, metrics_before: dict,
@@ -524,7 +530,8 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         seed: seeds torch and the env's random stream.
         record: keep per-frame reward terms and env MPJPE in ``RefineResult.simulated`` (for rerun).
         progress: optional ``fn(stage, count)``: ``count`` more clips are through stage "prepare"
-            (preprocessed, input metrics), "simulate" (simulation finished; with chunks, in
+            (preprocessed, reference arrays; the input metrics follow in the worker processes during the
+            simulation, or in this process before selection), "simulate" (simulation finished; with chunks, in
             proportion of the chunks done) or "select" (refined motion resampled, MPJPE, selection, metrics).
         world_count: worlds of the simulation env (see :func:`simulate`; default min(batch, clips
             and chunks)); a shard passes the unsharded run's.
@@ -571,9 +578,11 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         raise InputError("--workers", str(err)) from None
     with clip_workers.ClipPool(procs) as pool:
         t0 = time.perf_counter()
-        done = pool.map(prepare_input, [(m, policy.max_tilt_deg, control_hz, metrics_on) for m in motions],
-                         lambda: report("prepare", 1))
-        prepared, parts, before = ([d[i] for d in done] for i in range(3))
+        done = pool.map(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions],
+                        lambda: report("prepare", 1))
+        prepared, parts = ([d[i] for d in done] for i in range(2))
+        # needed only for selection: with worker processes they compute while this process simulates
+        pending_before = pool.submit(input_metrics, [(m, metrics_on) for m in motions])
         try:
             reference = join_clips(parts, [p.name for p in prepared], control_hz)
         except ValueError as err:
@@ -592,12 +601,14 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             (warn or batching.warn_stderr)(f"warning: the solver's per-world constraint capacity overflowed in {overflow:,} "
                                            "world-steps; those steps dropped contacts or constraints")
         t2 = time.perf_counter()
+        before = pending_before.result()
+        t2b = time.perf_counter()
         clips = pool.map(
             select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
             lambda: report("select", 1))
     t3 = time.perf_counter()
     timings = {"prepare_s": t1 - t0, "env_build_s": sim_info["env_build_s"], "simulate_s": sim_info["simulate_s"],
-               "metrics_s": t3 - t2, "total_s": t3 - t0}
+               "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0}
     chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
              "overflow_world_steps": overflow,
