@@ -5,7 +5,9 @@
 Evaluates the clips (every clip from frame 0, mean actions, ``--batch`` worlds as training's 4,096) ``--repeats``
 times with ``evaluate_clips`` (a new env each call: the code of before) and ``--repeats`` times with one
 ``ClipEvaluator`` (its first call builds the env), side by side in one process after a warm-up call that loads every
-kernel, and checks that every call gives the same results. Prints a table and writes
+kernel, and checks that every call gives the same results: on CPU bit for bit (exit 1 otherwise); on a GPU the
+physics sums in no fixed order, so two new envs differ too, and the spread of the completed share and MPJPE over
+each kind's calls is reported instead. Prints a table and writes
 ``benchmarks/results/<--name>.json`` (default ``eval_reuse``).
 """
 
@@ -63,19 +65,26 @@ def main(argv=None) -> int:
         fresh.append(timed(lambda: evaluate_clips(reference, policy, device=args.device, batch=args.batch)))
         kept.append(timed(lambda: evaluator(policy)))
     same = all(r == expected for r, _ in fresh + kept)
+
+    def spread(results, key):
+        values = [r[key] for r, _ in results]
+        return max(values) - min(values)
+
+    spreads = {f"{kind}_{key}_spread": spread(res, f"eval/{key}") for kind, res in (("new_env", fresh), ("kept_env", kept))
+               for key in ("completed", "mpjpe_mm")}
     rows = [[i + 1, f, k] for i, ((_, f), (_, k)) in enumerate(zip(fresh, kept))]
     _report.print_table(["call", "new env s", "kept env s"], rows)
     later_fresh = sum(s for _, s in fresh[1:]) / (len(fresh) - 1)
     later_kept = sum(s for _, s in kept[1:]) / (len(kept) - 1)
     print(f"calls 2..{args.repeats}: new env {later_fresh:.3f} s, kept env {later_kept:.3f} s "
-          f"({later_kept / later_fresh:.2f}x); identical results: {same}")
+          f"({later_kept / later_fresh:.2f}x); identical results: {same}; spreads {spreads}")
     payload = {**_report.environment(args.device), "device": args.device, "clips": reference.clip_count,
                "worlds": min(args.batch, reference.clip_count), "warm_up_s": warm_s,
                "new_env_s": [s for _, s in fresh], "kept_env_s": [s for _, s in kept],
-               "later_mean_new_env_s": later_fresh, "later_mean_kept_env_s": later_kept, "identical_results": same,
+               "later_mean_new_env_s": later_fresh, "later_mean_kept_env_s": later_kept, "identical_results": same, **spreads,
                "completed": expected["eval/completed"], "mpjpe_mm": expected["eval/mpjpe_mm"]}
     print(f"wrote {_report.write_result(args.name, payload)}")
-    return 0 if same else 1
+    return 0 if same or args.device.startswith("cuda") else 1
 
 
 if __name__ == "__main__":

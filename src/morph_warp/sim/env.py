@@ -21,7 +21,6 @@ import newton
 from morph_warp.kernels import contact_slip, env_ops, imitation, sampling
 from morph_warp.kernels.shape_height import warp_shapes
 from morph_warp.motion.body_shapes import smpl_body_shapes
-from morph_warp.sim import kernel_preload
 from morph_warp.sim.humanoid import build_humanoid_worlds
 from morph_warp.sim.reference import ReferenceClips, ground_offsets, shifted_vertically
 
@@ -290,8 +289,6 @@ class ImitationEnv:
         episode_return (N,), episode_length (N,) int32 of each world's current episode (for a world
             done in the last step: of the episode that just ended);
         world_clip (N,) int32 clip index of each world; weights (C,) hard-negative weights.
-        preload_s: seconds the constructor spent compiling or loading the step's Warp modules
-            (``sim.kernel_preload``; most of a cold start).
 
     ``clip_scale`` (optional, (C,) positive finite): fixed per-clip factors of the draw (training's
     ``--motion-weights``): a resetting world draws a clip in proportion to its hard-negative weight times its factor.
@@ -308,7 +305,6 @@ class ImitationEnv:
             if clip_scale.shape != (reference.clip_count,) or not (np.isfinite(clip_scale).all() and (clip_scale > 0).all()):
                 raise ValueError(f"clip_scale must be ({reference.clip_count},) positive finite factors")
         self.device = wp.get_device(device)
-        self.preload_s = kernel_preload.preload(self.device)  # compiles a cold kernel cache in parallel
         if cfg.ground_reference:
             offsets = ground_offsets(reference, lowest_heights(reference, device=self.device), cfg.float_window_s)
             reference = shifted_vertically(reference, offsets)
