@@ -49,15 +49,13 @@ class ClipEvaluator:
     def __init__(self, reference, device="cpu", batch: int = 256, seed: int = 0):
         self.reference, self.device, self.batch, self.seed = reference, device, int(batch), int(seed)
         self.env = None
-        self._env_config = None
 
     def __call__(self, policy) -> dict:
-        from morph_warp.pipeline.refine import simulate, simulation_env
+        from morph_warp.pipeline.refine import _env_config, simulate, simulation_env, simulation_worlds
 
-        worlds = max(1, min(self.batch, self.reference.clip_count))
-        if self.env is None or policy.env_config != self._env_config:
+        worlds = simulation_worlds(self.batch, self.reference.clip_count)
+        if self.env is None or self.env.config != _env_config(policy, worlds, self.seed):
             self.env = simulation_env(self.reference, policy, self.device, worlds, self.seed)
-            self._env_config = policy.env_config
         sims, _ = simulate(self.reference, policy, device=self.device, batch=self.batch, seed=self.seed, env=self.env)
         return _summary(self.reference.names, sims)
 

@@ -304,6 +304,11 @@ def _check_policy_fits(env, policy) -> None:
                                       f"actions; this humanoid has {env.observation_size} and {env.action_size}")
 
 
+def simulation_worlds(batch: int, clip_count: int) -> int:
+    """Worlds of :func:`simulate`'s env for ``clip_count`` clips at most ``batch`` at a time (no world count given)."""
+    return max(1, min(int(batch), int(clip_count)))
+
+
 def simulation_env(reference, policy, device, worlds: int, seed: int):
     """The env :func:`simulate` runs ``reference`` in: ``worlds`` worlds of the policy's env config for
     simulating from frame 0 (:func:`_env_config`), built with Warp's backward passes off (nothing here
@@ -388,7 +393,7 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
     wp.config.enable_backward = False
     batch = default_batch(device) if batch is None else batch
     clip_count = reference.clip_count
-    worlds = max(1, min(int(batch), clip_count)) if world_count is None else max(1, int(world_count))
+    worlds = simulation_worlds(batch, clip_count) if world_count is None else max(1, int(world_count))
     step = min(worlds, max(1, int(batch)))
     batches = [np.arange(start, min(start + step, clip_count)) for start in range(0, clip_count, step)]
     buffer_frames = max((int(reference.clip_length[ids].max()) * worlds for ids in batches), default=0)  # _simulate_batch's buffer
