@@ -33,12 +33,13 @@ import _report  # noqa: E402
 def child(device: str) -> dict:
     """Refine the bundled sample once in this process; the stages' wall seconds (device synchronised)."""
     t0 = time.perf_counter()
+    from morph_warp.assets import asset_path
     from morph_warp.pipeline.policy import bundled_checkpoint, load_policy
     from morph_warp.pipeline.refine import read_inputs, refine_motions
 
     t_import = time.perf_counter()
     policy = load_policy(bundled_checkpoint(), device=device)
-    sample = sorted((Path(bundled_checkpoint()).parent / "samples").glob("*.npy"))
+    sample = sorted(asset_path("samples").glob("*.npy"))
     motions = read_inputs(sample)
     t_load = time.perf_counter()
     result = refine_motions(motions, policy, device=device, workers=1)
