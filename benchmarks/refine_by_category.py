@@ -42,8 +42,8 @@ def as_refine_report(doc: dict) -> dict:
     """``doc`` as a refine report (``{"clips": [{"name", "accepted", "mpjpe_mm"}, ...]}``): a refine ``--json``
     report as it is; a training evaluation (``metrics.json``'s ``last_eval["eval/per_clip"]`` or a curve file's
     ``final_eval_per_clip``, name -> [completed 0/1, MPJPE mm, share of frames survived]) with "accepted" for
-    imitated to the end."""
-    if "clips" in doc:
+    imitated to the end. (A ``metrics.json`` has a ``clips`` count too: only a list of clips is a refine report.)"""
+    if isinstance(doc.get("clips"), list):
         return doc
     per_clip = doc["final_eval_per_clip"] if "final_eval_per_clip" in doc else doc["last_eval"]["eval/per_clip"]
     return {"clips": [{"name": name, "accepted": bool(v[0]), "mpjpe_mm": float(v[1])} for name, v in per_clip.items()]}

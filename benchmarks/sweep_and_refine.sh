@@ -10,8 +10,11 @@
 # (best_history.jsonl, best_curves.png), its final metrics with each clip's evaluation (best_metrics.json: per
 # category with benchmarks/refine_by_category.py --other shared) and the refine reports (refine_*.json).
 # ARMs name configs of the sweep (default: base kl10 kl30):
-#   base   the defaults                         kl10   --ppo.desired-kl 0.1
-#   kl30   --ppo.desired-kl 0.3                 body25 --env.max-body-error-m 0.25
+#   base   the defaults (since 2026-12-24 kl10s16f25's settings)
+#   the from-scratch arms below also pin that day's earlier defaults, --ppo.steps-per-env 32 --env.first-frame-share 0,
+#   unless they name them (and body25 the earlier --ppo.desired-kl 0.03), so each is the run benchmarks/RESULTS.md names
+#   kl10   --ppo.desired-kl 0.1                 kl30   --ppo.desired-kl 0.3
+#   body25 --env.max-body-error-m 0.25
 #   kl10w4 --ppo.desired-kl 0.1 --motion-weights 4 4 1 (from scratch, the shared clips drawn 4 times as often as the
 #          procedural ones: issue 4's 30 minutes from scratch, e.g. WORLDS=16384 PROC_COUNT=256 over several calls)
 #   kl10s16 --ppo.desired-kl 0.1 --ppo.steps-per-env 16 (from scratch: half the rollout, so twice the updates a minute;
@@ -56,15 +59,19 @@ RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 [ "$INIT" = default ] || [ -f "$INIT" ] || { echo "error: INIT=$INIT: no such policy file" >&2; exit 2; }
 printf -v INIT '%q' "$INIT"  # the arms' flags are split like a shell line (train_sweep.py: shlex)
-declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-kl 0.3" [body25]="--env.max-body-error-m 0.25"
-                [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1"
-                [kl10s16]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16"
+# The from-scratch arms before 2026-12-24 ran the defaults of then, 32-step rollouts and no first-frame starts; they
+# pin those, so each arm stays the run benchmarks/RESULTS.md names. `base` is today's defaults (kl10s16f25's settings).
+OLD="--ppo.steps-per-env 32 --env.first-frame-share 0"
+declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1 $OLD" [kl30]="--ppo.desired-kl 0.3 $OLD"
+                [body25]="--ppo.desired-kl 0.03 --env.max-body-error-m 0.25 $OLD"
+                [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1 $OLD"
+                [kl10s16]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16 --env.first-frame-share 0"
                 [kl10s16f25]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
-                [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward"
-                [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3"
-                [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2"
-                [kl10f25]="--ppo.desired-kl 0.1 --env.first-frame-share 0.25"
-                [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference"
+                [kl10ff]="--ppo.desired-kl 0.1 --env.velocity-feedforward $OLD"
+                [kl10kv3]="--ppo.desired-kl 0.1 --env.k-vel 3 $OLD"
+                [kl10slip]="--ppo.desired-kl 0.1 --env.w-slip 0.2 $OLD"
+                [kl10f25]="--ppo.desired-kl 0.1 --ppo.steps-per-env 32 --env.first-frame-share 0.25"
+                [kl10sg]="--ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference $OLD"
                 [init]="--init $INIT --init-critic-iterations 20"
                 [initw4]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1"
                 [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
@@ -73,9 +80,11 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1" [kl30]="--ppo.desired-
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
   [ -n "${FLAGS[$arm]+set}" ] || { echo "error: unknown arm '$arm' (known: ${!FLAGS[*]})" >&2; exit 2; }
-  # checkpoints and evaluations every 20 and 25 iterations of the default 32-step rollout: an arm with shorter
-  # rollouts gets proportionally more iterations between them, so they stay the same minutes apart
-  steps=32; [[ ${FLAGS[$arm]} =~ --ppo\.steps-per-env\ ([0-9]+) ]] && steps=${BASH_REMATCH[1]}
+  # checkpoints and evaluations every 20 and 25 iterations of a 32-step rollout: an arm with shorter rollouts gets
+  # proportionally more iterations between them, so they stay the same minutes apart. The rollout is the flag's, else
+  # the default's 16, or for the init arms their policy's (the bundled and the kept ones: 32)
+  steps=16; [[ ${FLAGS[$arm]} == *--init* ]] && steps=32
+  [[ ${FLAGS[$arm]} =~ --ppo\.steps-per-env\ ([0-9]+) ]] && steps=${BASH_REMATCH[1]}
   CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every $(( 20 * 32 / steps )) --eval-every $(( 25 * 32 / steps ))")
 done
 WORK=${WORK:-$(mktemp -d)}

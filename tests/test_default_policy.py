@@ -40,13 +40,15 @@ def test_a_saved_config_keeps_the_env_it_was_trained_in(tmp_path):
     from morph_warp.sim.env import EnvConfig
 
     saved = torch.load(bundled_checkpoint(), map_location="cpu", weights_only=True)
-    for field in ("observation_version", "ground_reference"):
+    for field in ("observation_version", "ground_reference", "first_frame_share"):
         saved["config"]["env"].pop(field)
     old = tmp_path / "old_policy.pt"
     torch.save(saved, old)
     policy = load_policy(old)
     assert policy.env_config.observation_version == 1 and policy.env_config.ground_reference is False
+    assert policy.env_config.first_frame_share == 0.0
     assert EnvConfig().observation_version == 2 and EnvConfig().ground_reference is True
+    assert EnvConfig().first_frame_share == 0.25
     # the bundled file itself records the fields it was trained with
     current = load_policy(bundled_checkpoint())
     assert current.env_config.observation_version == 2 and current.env_config.ground_reference is True

@@ -35,7 +35,7 @@ def env():
     from morph_warp.motion.formats import read_motions
 
     clips = read_motions(asset_path("samples/run_in_circle_results.npy")) + [standing_clip()]
-    e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=4, seed=1), device="cpu")
+    e = ImitationEnv(build_reference(clips, 30.0), EnvConfig(world_count=4, seed=1, first_frame_share=0.0), device="cpu")
     e.reset()
     return e
 

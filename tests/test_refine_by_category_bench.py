@@ -63,7 +63,7 @@ def test_a_category_only_a_later_report_has_gets_its_own_row(tmp_path, capsys, m
 
 
 def test_a_training_evaluation_counts_clips_imitated_to_the_end():
-    metrics = {"last_eval": {"eval/per_clip": {"a": [1, 60.0, 1.0], "b": [0, 200.0, 0.4], "x": [1, 50.0, 1.0]}}}
+    metrics = {"clips": 3, "last_eval": {"eval/per_clip": {"a": [1, 60.0, 1.0], "b": [0, 200.0, 0.4], "x": [1, 50.0, 1.0]}}}
     curve = {"final_eval_per_clip": metrics["last_eval"]["eval/per_clip"]}
     for doc in (metrics, curve):
         table = R.by_category(R.as_refine_report(doc), R.categories(MANIFEST), other="shared")

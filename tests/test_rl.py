@@ -138,7 +138,8 @@ def test_every_config_field_has_a_docstring():
             documented.add(a.target.id)
     assert documented == {f.name for f in dataclasses.fields(PPOConfig)}
     cfg = PPOConfig()
-    assert (cfg.learning_rate, cfg.action_std, cfg.desired_kl, cfg.actor_hidden) == (1e-4, 0.1, 0.03, (1024, 512))
+    assert (cfg.learning_rate, cfg.action_std, cfg.desired_kl, cfg.steps_per_env, cfg.actor_hidden) == (
+        1e-4, 0.1, 0.1, 16, (1024, 512))
     with pytest.raises(ValueError):
         PPOConfig(minibatches=0)
 

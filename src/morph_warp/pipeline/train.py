@@ -521,9 +521,13 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     runner = OnPolicyRunner(env, cfg.ppo, extra_rewards=extra, **hooks)
     if checkpoint:
         runner.load_state_dict(checkpoint["runner"])
-        saved_lr = checkpoint["config"].get("ppo", {}).get("learning_rate")
-        if saved_lr is not None and float(saved_lr) != float(cfg.ppo.learning_rate):
-            # a learning rate given at resume replaces the one the optimiser state carries
+        saved_ppo = checkpoint["config"].get("ppo", {})
+        saved_lr = saved_ppo.get("learning_rate")
+        to_fixed = cfg.ppo.desired_kl is None and saved_ppo.get("desired_kl") is not None
+        if saved_lr is not None and (float(saved_lr) != float(cfg.ppo.learning_rate) or to_fixed):
+            # a learning rate given at resume replaces the one the optimiser state carries, and so does a run that
+            # resumes with a fixed rate (--ppo.desired-kl none) after an adaptive one (it runs at the configured rate,
+            # not at the last adapted one)
             runner.ppo.learning_rate = float(cfg.ppo.learning_rate)
             for group in runner.ppo.optimizer.param_groups:
                 group["lr"] = float(cfg.ppo.learning_rate)

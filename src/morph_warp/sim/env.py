@@ -142,14 +142,16 @@ class EnvConfig:
     flight is shorter); 0 never lowers"""
     random_start: bool = True
     """reference state initialisation at a random frame (False: every episode starts at frame 0)"""
-    first_frame_share: float = 0.0
+    first_frame_share: float = 0.25
     """with ``random_start``, the share of episodes that start at their clip's first frame instead of a uniformly drawn
     one (``kernels/sampling.py``). Refine, and training's evaluation, simulate every clip from its first frame, while
     uniform starts begin in a clip's first second in only 1 of (clip length in seconds) episodes: trained on one
     10-second walk (CPU, benchmarks/RESULTS.md), the policy got through 17-37% of it from frame 0 for 290 iterations
     before it held the whole walk. On that walk a share of 0.25 did not help: it never held the walk in 399 iterations
-    (one seed; benchmarks/RESULTS.md "More epochs per update"). 0: uniform starts only (every policy trained before
-    2026-12-21)"""
+    (one seed; benchmarks/RESULTS.md "More epochs per update"). From scratch on 270 clips on a GPU (16,384 worlds, 16
+    steps per rollout) it did: 90.4% of them imitated from frame 0 after 24 minutes, 6 of the 15 runs among them,
+    against 84.1% and no run with share 0 and 32 steps (one seed each), so 0.25 is the default since 2026-12-24.
+    0: uniform starts only (every policy trained before 2026-12-21, the bundled one too)"""
     auto_reset: bool = True
     """reset done worlds inside ``step`` (training); False leaves them running (evaluation, refinement)"""
     seed: int = 0
@@ -188,7 +190,7 @@ class EnvConfig:
 
 
 SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False, "velocity_feedforward": False,
-                         "contact_timeconst_s": 0.02}
+                         "contact_timeconst_s": 0.02, "first_frame_share": 0.0}
 """values for the ``EnvConfig`` fields a saved config (a checkpoint's) lacks because it was written before they
 existed: what the env of the run that saved it did. Fresh configs take the field defaults."""
 
