@@ -13,7 +13,7 @@ class PPOConfig:
     """Adam learning rate (the paper's: 4e-5); the starting value when desired_kl is set"""
     steps_per_env: int = 16
     """policy steps collected from every world per iteration (rollout length). 16 (was 32): twice the updates a minute
-    at the same env steps per second. From scratch on the 270 clips of benchmarks/RESULTS.md (16,384 worlds) 16 with
+    at a given env step rate. From scratch on the 270 clips of benchmarks/RESULTS.md (16,384 worlds) 16 with
     first_frame_share 0.25 imitated 90.4% of them from frame 0 after 24 minutes (H200) where 32 with share 0 had 84.1%
     after 23 (H100); one seed each"""
     epochs: int = 5
@@ -40,8 +40,8 @@ class PPOConfig:
     action units. With 0.05 the first update's KL cut the adaptive lr to 1e-6 and episodes did not grow (H100, 2.3 min)"""
     desired_kl: float | None = 0.1
     """when set, adapt the learning rate each minibatch to keep the policy KL near this value (None: fixed lr).
-    0.1 (was 0.03): every GPU training run of benchmarks/RESULTS.md and the bundled policy used it; on one CPU walk
-    (64 worlds) it grew episodes fastest of 0.03, 0.1, 0.3 and 1.0.
+    0.1 (was 0.03): the bundled policy's runs and every from-scratch GPU run since 2026-12-21 used it; on one CPU walk
+    (64 worlds) it ended with the longest episodes of 0.03, 0.1, 0.3 and 1.0 and held the most of the walk from frame 0.
     With the fixed std 0.05 on 69 actions a fixed lr 4e-5 moved the policy by 8-12 nats per update (clip fraction 0.9)
     in a 4-world CPU smoke run, so the rate adapts (rsl_rl's rule). Side by side on the shared clips (H100, 2,048
     worlds, 4 min): 0.01 held the lr near 2e-6 and 0.03 near 2e-5, with faster growth of episode length (21.8 vs 23.6

@@ -148,9 +148,10 @@ class EnvConfig:
     uniform starts begin in a clip's first second in only 1 of (clip length in seconds) episodes: trained on one
     10-second walk (CPU, benchmarks/RESULTS.md), the policy got through 17-37% of it from frame 0 for 290 iterations
     before it held the whole walk. On that walk a share of 0.25 did not help: it never held the walk in 399 iterations
-    (one seed; benchmarks/RESULTS.md "More epochs per update"). From scratch on 270 clips on a GPU (16,384 worlds, 16
-    steps per rollout) it did: 90.4% of them imitated from frame 0 after 24 minutes, 6 of the 15 runs among them,
-    against 84.1% and no run with share 0 and 32 steps (one seed each), so 0.25 is the default since 2026-12-24.
+    (one seed; benchmarks/RESULTS.md "More epochs per update"). From scratch on 270 clips on a GPU (16,384 worlds) it
+    and 16-step rollouts together imitated 90.4% of them from frame 0 after 24 minutes, 6 of the 15 runs among them,
+    against 84.1% and no run with share 0 and 32 steps (one seed each; which of the two helped is not measured), so
+    0.25 is the default since 2026-12-24.
     0: uniform starts only (every policy trained before 2026-12-21, the bundled one too)"""
     auto_reset: bool = True
     """reset done worlds inside ``step`` (training); False leaves them running (evaluation, refinement)"""
