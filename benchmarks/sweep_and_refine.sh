@@ -36,6 +36,8 @@
 #   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at
 #          180 Hz: 1.5 times the solver steps; trained 18 minutes, then 21 more, it is the bundled policy;
 #          continuing it with this arm keeps its contact)
+#   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
+#          2026-12-24, which the bundled policy's own config does not have: continuing it on them)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
@@ -48,6 +50,8 @@
 # long run whose policy is refined only at the end; the exported policy and curves are still written; default 1), INIT
 # (the policy the init arms start from: default, the bundled one, or a policy file such as a kept candidate,
 # benchmarks/policies/stiff_418.pt).
+# DRY=1 prints each arm's NAME=FLAGS as train_sweep.py gets them (the arm's flags and its checkpoint and evaluation
+# cadence) and exits without generating or training anything.
 # The training set is the shared clips plus PROC_COUNT procedural clips (`morph-warp generate --count PROC_COUNT
 # --artifacts random --clean-share 0.5 --seed 1`; 32 as in the H100 sweeps of benchmarks/RESULTS.md).
 set -euo pipefail
@@ -76,6 +80,7 @@ declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1 $OLD" [kl30]="--ppo.des
                 [initw4]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1"
                 [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
+                [stiff3s16f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
                 [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
@@ -87,6 +92,7 @@ for arm in "${ARMS[@]}"; do
   [[ ${FLAGS[$arm]} =~ --ppo\.steps-per-env\ ([0-9]+) ]] && steps=${BASH_REMATCH[1]}
   CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every $(( 20 * 32 / steps )) --eval-every $(( 25 * 32 / steps ))")
 done
+if [ "${DRY:-0}" = 1 ]; then printf '%s\n' "${CONFIGS[@]}" | grep -vx -- --config; exit 0; fi
 WORK=${WORK:-$(mktemp -d)}
 mkdir -p "$OUT" "$WORK"
 HERE=$(cd "$(dirname "$0")" && pwd)
