@@ -47,6 +47,10 @@ def main(argv=None) -> int:
                          "parallel (give --batch >= the chunk count) and take fewer sequential steps. On an H100, 3 s chunks in 5,000 worlds "
                          "simulated no faster than whole clips in 1,000 (RESULTS.md)")
     ap.add_argument("--chunk-overlap-seconds", type=float, default=2.0, help="refine's --chunk-overlap-seconds (default 2)")
+    ap.add_argument("--prebuild-worlds", choices=("off", "on", "both"), default="off",
+                    help="refine_motions(prebuild_worlds=): build the env's humanoid worlds in a thread during the "
+                         "prepare stage; 'both' times a call without, then one with, and prints them side by side "
+                         "(the table and the file's other fields are the second call's; default off)")
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     ap.add_argument("--decompose", action=argparse.BooleanOptionalAction, default=True,
                     help="after the timed call, step an env of the same world count for the same number of steps four "
@@ -72,15 +76,25 @@ def main(argv=None) -> int:
     chunked = args.chunk_seconds < args.seconds
     warm_worlds = args.batch if chunked else min(args.batch, len(motions))
     refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)
-    t0 = time.perf_counter()
-    result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers,
-                            chunk_s=args.chunk_seconds, chunk_overlap_s=args.chunk_overlap_seconds)
-    wall = time.perf_counter() - t0
+    calls = {}
+    for prebuild in {"off": (False,), "on": (True,), "both": (False, True)}[args.prebuild_worlds]:
+        t0 = time.perf_counter()
+        result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers,
+                                chunk_s=args.chunk_seconds, chunk_overlap_s=args.chunk_overlap_seconds,
+                                prebuild_worlds=prebuild)
+        wall = time.perf_counter() - t0
+        calls["on" if prebuild else "off"] = dict(result.timings, whole_call_s=wall,
+                                                  prebuilt_worlds=result.stats["prebuilt_worlds"])
+    if len(calls) > 1:
+        keys = ["prepare_s", "worlds_wait_s", "env_build_s", "simulate_s", "input_metrics_wait_s", "metrics_s", "whole_call_s"]
+        print(_report.format_table(["stage (s)", "worlds built in the env", "prebuilt during prepare"],
+                                   [[k, calls["off"][k], calls["on"][k]] for k in keys]))
     tm = result.timings
     summary = result.summary()
     workers = result.stats["workers"]
     host = f"{workers} process" + ("es" if workers > 1 else "")
-    rows = [(f"prepare ({host})", tm["prepare_s"]), ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
+    rows = [(f"prepare ({host})", tm["prepare_s"]), ("humanoid worlds, waited for after prepare", tm["worlds_wait_s"]),
+            ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
             ("input metrics, waited for after simulate", tm["input_metrics_wait_s"]),
             (f"metrics + selection ({host})", tm["metrics_s"]), ("whole refine call", wall)]
     print(f"{len(motions)} clips, {motion_s:.0f} s of motion, {result.stats['units']} simulated units in "
@@ -106,7 +120,8 @@ def main(argv=None) -> int:
         "batch": args.batch, "refine_workers": workers, "chunk_s": args.chunk_seconds,
         "chunk_overlap_s": args.chunk_overlap_seconds, "units": result.stats["units"], "worlds": result.stats["worlds"], "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
-        "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition})
+        "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition,
+        "prebuild_worlds": args.prebuild_worlds, "prebuild_calls": calls})
     return 0
 
 

@@ -482,3 +482,30 @@ def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
     assert min(parts["start_s"], parts["first_step_s"], parts["download_s"]) > 0
     assert parts["start_s"] + parts["first_step_s"] + parts["download_s"] < info["simulate_s"]
     np.testing.assert_array_equal(bound_sims[0].body_q, free_sims[0].body_q)
+
+
+def test_prebuilt_humanoid_worlds_give_the_same_refine(files, monkeypatch):
+    """``prebuild_worlds``: with at least ``batch`` clips the env's humanoid worlds are built in a thread during the
+    prepare stage and used by the env; the refined motions equal those of a run that builds them in the env. With
+    fewer clips than the batch the world count is not known beforehand, so nothing is prebuilt."""
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import refine_motions
+
+    import morph_warp.sim.env as env_module
+
+    builds = []
+    real_build = env_module.build_env_worlds
+    monkeypatch.setattr(env_module, "build_env_worlds", lambda cfg, device=None: builds.append(cfg.world_count)
+                        or real_build(cfg, device))
+    policy = load_policy(files["checkpoint"])
+    clips = [standing_motion(12, name=f"s{i}") for i in range(3)]
+    plain = refine_motions(clips, policy, device="cpu", batch=3, workers=1)
+    pre = refine_motions(clips, policy, device="cpu", batch=3, workers=1, prebuild_worlds=True)
+    assert plain.stats["prebuilt_worlds"] == 0 and pre.stats["prebuilt_worlds"] == 3
+    assert builds == [3, 3]  # one build a run: the prebuilt worlds are the env's
+    assert pre.timings["worlds_wait_s"] >= 0
+    for a, b in zip(plain.simulated, pre.simulated):
+        np.testing.assert_array_equal(a.body_q, b.body_q)
+    assert [c.accepted for c in plain.clips] == [c.accepted for c in pre.clips]
+    too_few = refine_motions(clips, policy, device="cpu", batch=4, workers=1, prebuild_worlds=True)
+    assert too_few.stats["prebuilt_worlds"] == 0

@@ -32,6 +32,7 @@ On CUDA that also needs the simulator's kernels to be reproducible, which is not
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
 import re
@@ -309,18 +310,30 @@ def simulation_worlds(batch: int, clip_count: int) -> int:
     return max(1, min(int(batch), int(clip_count)))
 
 
-def simulation_env(reference, policy, device, worlds: int, seed: int):
+def simulation_env(reference, policy, device, worlds: int, seed: int, humanoid_worlds=None):
     """The env :func:`simulate` runs ``reference`` in: ``worlds`` worlds of the policy's env config for
     simulating from frame 0 (:func:`_env_config`), built with Warp's backward passes off (nothing here
-    differentiates). Raises InputError when the policy does not fit it."""
+    differentiates); in ``humanoid_worlds`` (:func:`simulation_humanoid_worlds` of the same policy, device and world
+    count) when given. Raises InputError when the policy does not fit it."""
     import warp as wp
 
     from morph_warp.sim.env import ImitationEnv
 
     wp.config.enable_backward = False
-    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device)
+    env = ImitationEnv(reference, _env_config(policy, worlds, seed), device=device, humanoid_worlds=humanoid_worlds)
     _check_policy_fits(env, policy)
     return env
+
+
+def simulation_humanoid_worlds(policy, device, worlds: int):
+    """The humanoid worlds (model and solver) of :func:`simulation_env` for ``worlds`` worlds, which need no clip:
+    ``refine_motions(prebuild_worlds=True)`` builds them in a thread while the clips are prepared."""
+    import warp as wp
+
+    from morph_warp.sim.env import build_env_worlds
+
+    wp.config.enable_backward = False
+    return build_env_worlds(_env_config(policy, worlds, 0), device)
 
 
 def simulate_batch_alone(reference, policy, device: str, worlds: int, seed: int, record: bool) -> tuple[list[SimulatedClip], int]:
@@ -352,7 +365,8 @@ def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, batc
 
 
 def simulate(reference, policy, device="cpu", batch: int | None = None, seed: int = 0, record: bool = False,
-             progress=None, world_count: int | None = None, pool=None, env=None) -> tuple[list[SimulatedClip], dict]:
+             progress=None, world_count: int | None = None, pool=None, env=None,
+             humanoid_worlds=None) -> tuple[list[SimulatedClip], dict]:
     """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
 
     Args:
@@ -376,6 +390,8 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
         env: optional env of :func:`simulation_env` for these ``reference``, ``policy``, world count and ``seed``,
             built by an earlier call and used again (``env_build_s`` 0): its worlds restart from their reference
             states at each batch, so the results equal those of a new env (training's evaluations keep one).
+        humanoid_worlds: optional :func:`simulation_humanoid_worlds` (not yet stepped) for the new env, used when
+            their world count is this call's (else ignored); ``env_build_s`` is then the rest of the build.
 
     Returns:
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
@@ -404,7 +420,9 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
         return results, {"env_build_s": 0.0, "simulate_s": time.perf_counter() - t0, "worlds": worlds,
                          "trajectory_frames": buffer_frames, "overflow_world_steps": overflow, "simulate_parts": {}}
     if env is None:
-        env = simulation_env(reference, policy, device, worlds, seed)
+        if humanoid_worlds is not None and humanoid_worlds.world_count != worlds:
+            humanoid_worlds = None
+        env = simulation_env(reference, policy, device, worlds, seed, humanoid_worlds)
     elif (env.world_count, env.reference.clip_count) != (worlds, clip_count):
         raise ValueError(f"the given env has {env.world_count} worlds and {env.reference.clip_count} clips; this call "
                          f"needs {worlds} and {clip_count}")
@@ -523,7 +541,7 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
 def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
                    record: bool = False, progress=None, world_count: int | None = None,
                    chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S,
-                   warn=None, workers: int | None = None) -> RefineResult:
+                   warn=None, workers: int | None = None, prebuild_worlds: bool = False) -> RefineResult:
     """Refine clips with a policy (the module docstring describes the steps).
 
     Args:
@@ -549,6 +567,12 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             the CPUs (at most 8) when there are two batches or more and 300 s of motion or more, else 1
             below 256 clips, else up to 8 CPUs. On CPU they also simulate the batches (of ``batch``
             worlds) in parallel, one env per batch, with the results of a single process (:func:`simulate`).
+        prebuild_worlds: when the env's world count is known before the clips are prepared (``world_count`` given,
+            or at least ``batch`` clips), build its humanoid worlds (:func:`simulation_humanoid_worlds`) in a thread
+            during the prepare stage; the results are those of a run without it. Meant for CUDA, where this process
+            only waits for the workers then. ``timings["worlds_wait_s"]`` is the wait for them after the prepare,
+            ``stats["prebuilt_worlds"]`` their count (0: not prebuilt). A failed prebuild is dropped and the env
+            built as usual.
 
     Returns:
         A :class:`RefineResult`.
@@ -581,8 +605,10 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch), motion_s=motion_s)
     except ValueError as err:
         raise InputError("--workers", str(err)) from None
-    with clip_workers.ClipPool(procs) as pool:
+    prebuilt_n = _prebuild_world_count(len(motions), int(batch), world_count) if prebuild_worlds else None
+    with clip_workers.ClipPool(procs) as pool, concurrent.futures.ThreadPoolExecutor(1) as builder:
         t0 = time.perf_counter()
+        pending_worlds = None if prebuilt_n is None else builder.submit(simulation_humanoid_worlds, policy, device, prebuilt_n)
         done = pool.map(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions],
                         lambda: report("prepare", 1))
         prepared, parts = ([d[i] for d in done] for i in range(2))
@@ -596,9 +622,13 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         split = chunks.is_split(units, reference.clip_count)
         sim_reference = chunks.split_reference(reference, units) if split else reference
         t1 = time.perf_counter()
+        humanoid_worlds = _prebuilt(pending_worlds)
+        t1b = time.perf_counter()
         simulated, sim_info, worlds, retries = _simulate_with_fallback(
             sim_reference, policy, device, batch, seed, record, world_count, len(motions),
-            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool)
+            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool,
+            humanoid_worlds=humanoid_worlds)
+        del humanoid_worlds
         if split:
             simulated = chunks.stitch_all(simulated, units, reference)
         overflow = int(sim_info.get("overflow_world_steps", 0))
@@ -612,10 +642,12 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
             lambda: report("select", 1))
     t3 = time.perf_counter()
-    timings = {"prepare_s": t1 - t0, "env_build_s": sim_info["env_build_s"], "simulate_s": sim_info["simulate_s"],
+    timings = {"prepare_s": t1 - t0, "worlds_wait_s": t1b - t1, "env_build_s": sim_info["env_build_s"],
+               "simulate_s": sim_info["simulate_s"],
                "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0}
     chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
+             "prebuilt_worlds": 0 if pending_worlds is None or pending_worlds.exception() else prebuilt_n,
              "overflow_world_steps": overflow,
              "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries,
              "simulate_parts": dict(sim_info.get("simulate_parts", {}))}
@@ -624,13 +656,33 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
                         settings=run_settings(policy, device, batch, seed, tau_m, worlds, chunk_s, chunk_overlap_s))
 
 
+def _prebuild_world_count(clip_count: int, batch: int, world_count: int | None) -> int | None:
+    """The world count :func:`simulate` will use for ``clip_count`` clips when it is known before they are prepared
+    and chunked: ``world_count`` when given; ``batch`` when there are at least ``batch`` clips (their units are at
+    least as many); else None."""
+    if world_count is not None:
+        return max(1, int(world_count))
+    return int(batch) if clip_count >= int(batch) else None
+
+
+def _prebuilt(pending):
+    """The humanoid worlds of a prebuild future (None: none, or it failed; the env then builds its own)."""
+    if pending is None:
+        return None
+    try:
+        return pending.result()
+    except Exception:  # noqa: BLE001 - e.g. out of memory: simulate builds (and halves) as without a prebuild
+        return None
+
+
 def _simulate_with_fallback(reference, policy, device, batch, seed, record, world_count, clip_count, progress, warn,
-                            simulate_fn=None, pool=None):
+                            simulate_fn=None, pool=None, humanoid_worlds=None):
     """:func:`simulate` of every unit of ``reference``, halving the worlds after an out-of-memory error.
 
     ``progress(count)`` hears clips (``clip_count`` in all; units are counted in proportion), never
     more than once for the same work when an attempt is repeated. ``simulate_fn`` replaces
     :func:`simulate` (same signature; tests give it a memory limit). ``pool``: see :func:`simulate`.
+    ``humanoid_worlds``: prebuilt worlds for the first attempt only (a retry after an out-of-memory error drops them).
 
     Returns:
         (SimulatedClips per unit, simulate's info dict, the worlds that ran, how many retries).
@@ -640,6 +692,7 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
     units = reference.clip_count
     first = max(1, int(world_count)) if world_count is not None else max(1, min(int(batch), units))
     done = {"best": 0, "reported": 0}
+    prebuilt = [humanoid_worlds]
 
     def attempt(n: int):
         count = [0]
@@ -654,9 +707,11 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
                     done["reported"] = clips
 
         # n worlds: the same env and batches as a run with batch n (a shard's env size shrinks likewise)
+        extra = {"humanoid_worlds": prebuilt.pop()} if prebuilt and prebuilt[0] is not None else {}
+        prebuilt.clear()  # a retry builds smaller worlds; the first attempt's must not stay referenced here
         return (simulate_fn or simulate)(reference, policy, device=device, batch=min(int(batch), n), seed=seed,
                                          record=record, progress=on_units, world_count=None if world_count is None else n,
-                                         pool=pool)
+                                         pool=pool, **extra)
 
     retries = [0]
 

@@ -196,6 +196,15 @@ SAVED_CONFIG_DEFAULTS = {"observation_version": 1, "ground_reference": False, "v
 existed: what the env of the run that saved it did. Fresh configs take the field defaults."""
 
 
+def build_env_worlds(config: EnvConfig, device=None):
+    """The ``sim.humanoid.HumanoidWorlds`` an :class:`ImitationEnv` of ``config`` simulates in (``config.world_count``
+    worlds with its gains, solver options, floor, drives and contact). They depend on no clip, so they can be built
+    before the reference is known."""
+    return build_humanoid_worlds(config.world_count, device=device, gains=config.gains, solver_options=config.solver_options,
+                                 floor_height_m=config.floor_height_m, velocity_targets=config.velocity_feedforward,
+                                 contact_timeconst_s=config.contact_timeconst_s)
+
+
 def saved_env_values(values: dict | None) -> dict:
     """A checkpoint's saved env config ``values`` completed with :data:`SAVED_CONFIG_DEFAULTS`."""
     return {**SAVED_CONFIG_DEFAULTS, **dict(values or {})}
@@ -299,7 +308,10 @@ class ImitationEnv:
 
     term_names = imitation.REWARD_TERMS + (contact_slip.TERM,)
 
-    def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None, clip_scale=None):
+    def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None, clip_scale=None,
+                 humanoid_worlds=None):
+        """``humanoid_worlds``: optional :func:`build_env_worlds` of ``config`` on ``device``, built beforehand (e.g.
+        in a thread while the clips were prepared) and not yet stepped; None builds them here."""
         self.config = cfg = config or EnvConfig()
         if abs(reference.fps - cfg.control_hz) > 1e-6:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")
@@ -312,9 +324,9 @@ class ImitationEnv:
             offsets = ground_offsets(reference, lowest_heights(reference, device=self.device), cfg.float_window_s)
             reference = shifted_vertically(reference, offsets)
         self.reference = reference
-        self.worlds = build_humanoid_worlds(cfg.world_count, device=self.device, gains=cfg.gains, solver_options=cfg.solver_options,
-                                            floor_height_m=cfg.floor_height_m, velocity_targets=cfg.velocity_feedforward,
-                                            contact_timeconst_s=cfg.contact_timeconst_s)
+        if humanoid_worlds is not None and humanoid_worlds.world_count != cfg.world_count:
+            raise ValueError(f"humanoid_worlds has {humanoid_worlds.world_count} worlds; the config {cfg.world_count}")
+        self.worlds = humanoid_worlds if humanoid_worlds is not None else build_env_worlds(cfg, self.device)
         # MuJoCo Warp prints a line per world and substep on a constraint/contact capacity overflow (thousands a
         # second in training); the env counts overflowed world-steps instead (take_overflow_steps)
         self.worlds.solver.mjw_model.opt.warn_overflow = 0
