@@ -152,6 +152,31 @@ def test_refine_simulation_after_oom_equals_the_smaller_batch(tiny):
     assert result.settings["worlds"] == 2 and result.stats["oom_retries"] == 0
 
 
+def test_prebuilt_worlds_go_to_the_first_attempt_only(tiny):
+    """The prebuilt humanoid worlds are handed to the first attempt and leave the caller's list; the retry after an
+    out-of-memory error builds its own (and may not be given worlds of the first attempt's count)."""
+    from morph_warp.pipeline import refine
+    from morph_warp.sim.reference import build_reference
+
+    policy, clips = tiny
+    reference = build_reference(clips, policy.env_config.control_hz)
+    given = []
+
+    def simulate_within_memory(reference, policy, **kw):
+        given.append(kw.get("humanoid_worlds"))
+        if len(given) == 1:
+            _torch_oom()
+        return refine.simulate(reference, policy, **kw)
+
+    prebuilt = [refine.simulation_humanoid_worlds(policy, "cpu", 5)]
+    marker = prebuilt[0]
+    _, info, worlds, retries = refine._simulate_with_fallback(
+        reference, policy, "cpu", 8, 0, False, None, len(clips), lambda n: None, lambda line: None,
+        simulate_fn=simulate_within_memory, prebuilt=prebuilt)
+    assert given[0] is marker and given[1:] == [None] and prebuilt == []
+    assert worlds == info["worlds"] == 2 and retries == 1
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_refine_on_cuda_shrinks_when_the_gpu_is_short_of_memory(tiny):
     """On a GPU whose torch allocator may use only 60 MiB more, refine halves its worlds instead of crashing.

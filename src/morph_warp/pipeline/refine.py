@@ -305,8 +305,11 @@ def _check_policy_fits(env, policy) -> None:
                                       f"actions; this humanoid has {env.observation_size} and {env.action_size}")
 
 
-def simulation_worlds(batch: int, clip_count: int) -> int:
-    """Worlds of :func:`simulate`'s env for ``clip_count`` clips at most ``batch`` at a time (no world count given)."""
+def simulation_worlds(batch: int, clip_count: int, world_count: int | None = None) -> int:
+    """Worlds of :func:`simulate`'s env for ``clip_count`` clips at most ``batch`` at a time: ``world_count`` when
+    given, else min(batch, clip count) (at least 1)."""
+    if world_count is not None:
+        return max(1, int(world_count))
     return max(1, min(int(batch), int(clip_count)))
 
 
@@ -409,7 +412,7 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
     wp.config.enable_backward = False
     batch = default_batch(device) if batch is None else batch
     clip_count = reference.clip_count
-    worlds = simulation_worlds(batch, clip_count) if world_count is None else max(1, int(world_count))
+    worlds = simulation_worlds(batch, clip_count, world_count)
     step = min(worlds, max(1, int(batch)))
     batches = [np.arange(start, min(start + step, clip_count)) for start in range(0, clip_count, step)]
     buffer_frames = max((int(reference.clip_length[ids].max()) * worlds for ids in batches), default=0)  # _simulate_batch's buffer
@@ -622,13 +625,15 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         split = chunks.is_split(units, reference.clip_count)
         sim_reference = chunks.split_reference(reference, units) if split else reference
         t1 = time.perf_counter()
-        humanoid_worlds = _prebuilt(pending_worlds)
+        # held only in this list, which the first simulation attempt empties: the future (which keeps its result)
+        # and no local name keep them, so an out-of-memory retry can free them
+        prebuilt = [_prebuilt(pending_worlds)]
+        del pending_worlds
+        prebuilt_count = 0 if prebuilt[0] is None else prebuilt[0].world_count
         t1b = time.perf_counter()
         simulated, sim_info, worlds, retries = _simulate_with_fallback(
             sim_reference, policy, device, batch, seed, record, world_count, len(motions),
-            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool,
-            humanoid_worlds=humanoid_worlds)
-        del humanoid_worlds
+            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool, prebuilt=prebuilt)
         if split:
             simulated = chunks.stitch_all(simulated, units, reference)
         overflow = int(sim_info.get("overflow_world_steps", 0))
@@ -647,7 +652,7 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
                "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0}
     chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
-             "prebuilt_worlds": 0 if pending_worlds is None or pending_worlds.exception() else prebuilt_n,
+             "prebuilt_worlds": prebuilt_count,
              "overflow_world_steps": overflow,
              "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries,
              "simulate_parts": dict(sim_info.get("simulate_parts", {}))}
@@ -658,11 +663,11 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
 
 def _prebuild_world_count(clip_count: int, batch: int, world_count: int | None) -> int | None:
     """The world count :func:`simulate` will use for ``clip_count`` clips when it is known before they are prepared
-    and chunked: ``world_count`` when given; ``batch`` when there are at least ``batch`` clips (their units are at
-    least as many); else None."""
-    if world_count is not None:
-        return max(1, int(world_count))
-    return int(batch) if clip_count >= int(batch) else None
+    and chunked (:func:`simulation_worlds`): with ``world_count`` given, or at least ``batch`` clips (their units are
+    at least as many); else None."""
+    if world_count is None and clip_count < int(batch):
+        return None
+    return simulation_worlds(batch, clip_count, world_count)
 
 
 def _prebuilt(pending):
@@ -676,13 +681,14 @@ def _prebuilt(pending):
 
 
 def _simulate_with_fallback(reference, policy, device, batch, seed, record, world_count, clip_count, progress, warn,
-                            simulate_fn=None, pool=None, humanoid_worlds=None):
+                            simulate_fn=None, pool=None, prebuilt=None):
     """:func:`simulate` of every unit of ``reference``, halving the worlds after an out-of-memory error.
 
     ``progress(count)`` hears clips (``clip_count`` in all; units are counted in proportion), never
     more than once for the same work when an attempt is repeated. ``simulate_fn`` replaces
     :func:`simulate` (same signature; tests give it a memory limit). ``pool``: see :func:`simulate`.
-    ``humanoid_worlds``: prebuilt worlds for the first attempt only (a retry after an out-of-memory error drops them).
+    ``prebuilt``: optional one-element list holding prebuilt humanoid worlds (or None) for the first attempt,
+    which takes them out of it (a retry after an out-of-memory error builds its own, and the first's can be freed).
 
     Returns:
         (SimulatedClips per unit, simulate's info dict, the worlds that ran, how many retries).
@@ -690,9 +696,9 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
     from morph_warp.pipeline import batching
 
     units = reference.clip_count
-    first = max(1, int(world_count)) if world_count is not None else max(1, min(int(batch), units))
+    first = simulation_worlds(batch, units, world_count)
     done = {"best": 0, "reported": 0}
-    prebuilt = [humanoid_worlds]
+    prebuilt = prebuilt if prebuilt is not None else []
 
     def attempt(n: int):
         count = [0]
