@@ -24,6 +24,9 @@ def test_arms_pin_their_rollout_and_space_checkpoints_by_it(tmp_path):
     assert done.returncode == 0, done.stderr
     flags = dict(line.split("=", 1) for line in done.stdout.splitlines())
     assert flags["base"].split() == ["--checkpoint-every", "40", "--eval-every", "50"]  # today's defaults: 16 steps
+    from morph_warp.rl.config import PPOConfig
+
+    assert PPOConfig().steps_per_env == 16  # the script's own copy of the default rollout
     kl10 = flags["kl10"].split()
     assert kl10[kl10.index("--ppo.steps-per-env") + 1] == "32" and kl10[kl10.index("--env.first-frame-share") + 1] == "0"
     assert kl10[-4:] == ["--checkpoint-every", "20", "--eval-every", "25"]
