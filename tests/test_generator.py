@@ -283,7 +283,7 @@ def _two_prompts_one_file(sampler):
 
 def test_directory_of_outputs_reads_humanml3d_texts(tmp_path):
     from morph_warp.generator.external import DirectoryGenerator
-    from morph_warp.pipeline.refine import caption_line
+    from morph_warp.pipeline.refine_outputs import caption_line
 
     (tmp_path / "new_joints").mkdir()
     (tmp_path / "texts").mkdir()

@@ -122,7 +122,7 @@ def run_sample(args) -> int:
     gen = BuiltinGenerator.load(args.generator, device=args.device)
     motions = gen.sample(prompts, seed=args.seed, batch=args.batch)
     if args.humanml3d is not None:
-        from morph_warp.pipeline.refine import file_stems, write_humanml3d
+        from morph_warp.pipeline.refine_outputs import file_stems, write_humanml3d
 
         write_humanml3d(args.humanml3d, motions, file_stems(m.name for m in motions))
     write_motions(args.out, motions)

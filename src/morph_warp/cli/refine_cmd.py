@@ -183,7 +183,8 @@ def run(args) -> int:
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline import chunks, shards
-    from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs, refine_motions, write_outputs
+    from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs, refine_motions
+    from morph_warp.pipeline.refine_outputs import write_outputs
     from morph_warp.pipeline.train import check_device
 
     if args.batch is None:

@@ -342,7 +342,7 @@ def evaluation(result) -> dict:
 
 
 def _write_refined(result, path: Path, json_path: Path, humanml3d: Path | None = None) -> None:
-    from morph_warp.pipeline.refine import write_outputs
+    from morph_warp.pipeline.refine_outputs import write_outputs
 
     write_outputs(result, path, json_path=json_path, humanml3d=humanml3d)
 
