@@ -16,15 +16,10 @@ if TYPE_CHECKING:
 
 def file_stems(names) -> list[str]:
     """Unique, filesystem-safe file stems for clip names (other characters become ``_``)."""
-    out, seen = [], set()
-    for i, name in enumerate(names):
-        base = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or f"clip{i:04d}"
-        stem, n = base, 2
-        while stem in seen:
-            stem, n = f"{base}_{n}", n + 1
-        seen.add(stem)
-        out.append(stem)
-    return out
+    from morph_warp.pipeline.names import unique_names
+
+    return unique_names(re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or f"clip{i:04d}"
+                        for i, name in enumerate(names))
 
 
 def caption_line(text: str) -> str:

@@ -43,17 +43,10 @@ ANIMATION_NAME = "Motion"
 
 def prim_names(names) -> list[str]:
     """Valid, unique USD prim names for clip names (other characters become ``_``; a leading digit gets ``_``)."""
-    out, seen = [], set()
-    for name in names:
-        base = re.sub(r"[^A-Za-z0-9_]", "_", str(name)) or "clip"
-        if base[0].isdigit():
-            base = "_" + base
-        candidate, n = base, 2
-        while candidate in seen:
-            candidate, n = f"{base}_{n}", n + 1
-        seen.add(candidate)
-        out.append(candidate)
-    return out
+    from morph_warp.pipeline.names import unique_names
+
+    bases = [re.sub(r"[^A-Za-z0-9_]", "_", str(name)) or "clip" for name in names]
+    return unique_names("_" + b if b[0].isdigit() else b for b in bases)
 
 
 def joint_paths(skeleton) -> list[str]:
