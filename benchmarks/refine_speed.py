@@ -58,6 +58,10 @@ def main(argv=None) -> int:
                          "does; env.step alone with failed worlds restarting, as in training) to show where the "
                          "simulation time goes (default on)")
     args = ap.parse_args(argv)
+    from morph_warp.motion.procedural.compose import MIN_SECONDS
+
+    if not args.seconds >= MIN_SECONDS:
+        ap.error(f"--seconds must be >= {MIN_SECONDS} (the shortest procedural clip)")
 
     from morph_warp.motion.procedural.dataset import SetConfig, generate_set
     from morph_warp.pipeline.policy import load_policy
