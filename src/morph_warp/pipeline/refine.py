@@ -711,11 +711,11 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
                     done["reported"] = clips
 
         # n worlds: the same env and batches as a run with batch n (a shard's env size shrinks likewise)
-        extra = {"humanoid_worlds": prebuilt.pop()} if prebuilt and prebuilt[0] is not None else {}
-        prebuilt.clear()  # a retry builds smaller worlds; the first attempt's must not stay referenced here
+        # popped, not read: a retry builds smaller worlds, and the first attempt's must not stay referenced here
+        humanoid_worlds = prebuilt.pop() if prebuilt else None
         return (simulate_fn or simulate)(reference, policy, device=device, batch=min(int(batch), n), seed=seed,
                                          record=record, progress=on_units, world_count=None if world_count is None else n,
-                                         pool=pool, **extra)
+                                         pool=pool, humanoid_worlds=humanoid_worlds)
 
     retries = [0]
 

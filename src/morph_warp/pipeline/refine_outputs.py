@@ -10,14 +10,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from morph_warp.pipeline.names import unique_names
+
 if TYPE_CHECKING:
     from morph_warp.pipeline.refine import RefineResult
 
 
 def file_stems(names) -> list[str]:
     """Unique, filesystem-safe file stems for clip names (other characters become ``_``)."""
-    from morph_warp.pipeline.names import unique_names
-
     return unique_names(re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or f"clip{i:04d}"
                         for i, name in enumerate(names))
 

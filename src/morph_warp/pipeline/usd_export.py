@@ -36,6 +36,7 @@ import numpy as np
 from morph_warp.atomic import atomic_path
 from morph_warp.motion import quat
 from morph_warp.motion.frames import YUP_TO_ZUP_QUAT, zup_to_yup
+from morph_warp.pipeline.names import unique_names
 
 ROOT_PATH = "/Motions"
 ANIMATION_NAME = "Motion"
@@ -43,8 +44,6 @@ ANIMATION_NAME = "Motion"
 
 def prim_names(names) -> list[str]:
     """Valid, unique USD prim names for clip names (other characters become ``_``; a leading digit gets ``_``)."""
-    from morph_warp.pipeline.names import unique_names
-
     bases = [re.sub(r"[^A-Za-z0-9_]", "_", str(name)) or "clip" for name in names]
     return unique_names("_" + b if b[0].isdigit() else b for b in bases)
 
