@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+
 import numpy as np
 import warp as wp
 
 _started = False
 
+NO_CUDA_DRIVER_LINE = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver."
+"""Start of the line Warp's native library writes to stderr (not through Python's logging) when it starts on a
+machine without an NVIDIA driver: on every CPU-only run, and once more in every worker process. ``init_warp`` drops
+it; ``warp_device`` says so when a CUDA device is asked for there, and ``morph-warp doctor`` lists the devices."""
+
 
 def init_warp() -> None:
-    """Initialise Warp once, without its start-up banner and module-load messages.
+    """Initialise Warp once, without its start-up banner, module-load messages and no-driver warning.
 
     If the log level is still Warp's default (info), it is raised to warnings first; a level the
     caller set is left alone. Calling this again does nothing.
@@ -19,8 +28,34 @@ def init_warp() -> None:
         return
     if wp.config.log_level == wp.LOG_INFO:
         wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    call_dropping_stderr_lines(wp.init, NO_CUDA_DRIVER_LINE)
     _started = True
+
+
+def call_dropping_stderr_lines(fn, prefix: bytes):
+    """``fn()`` with file descriptor 2 captured, then everything it wrote there written back except the lines
+    that start with ``prefix``. Works for native code (C ``fprintf(stderr)``), which Python's ``sys.stderr``
+    never sees. Where descriptor 2 cannot be duplicated (closed), ``fn`` runs as is. Returns ``fn()``'s value."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        return fn()
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            return fn()
+        finally:
+            try:
+                sys.stderr.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+            os.dup2(saved, 2)
+            os.close(saved)
+            captured.seek(0)
+            kept = b"".join(line for line in captured.read().splitlines(keepends=True) if not line.startswith(prefix))
+            if kept:
+                os.write(2, kept)
 
 
 def warp_device(device=None) -> wp.Device:
@@ -36,11 +71,19 @@ def warp_device(device=None) -> wp.Device:
     init_warp()
     if isinstance(device, wp.Device):
         return device
+    # without a CUDA device, Warp's own lookup of a "cuda" name prints native CUDA errors before it fails
+    if isinstance(device, str) and device.startswith("cuda") and wp.get_cuda_device_count() == 0:
+        raise ValueError(_unknown_device(device))
     try:
         return wp.get_device(device)
     except (ValueError, RuntimeError) as exc:
-        names = ", ".join(str(d) for d in wp.get_devices())
-        raise ValueError(f"unknown Warp device {device!r}; this machine has: {names}") from exc
+        raise ValueError(_unknown_device(device)) from exc
+
+
+def _unknown_device(device) -> str:
+    names = ", ".join(str(d) for d in wp.get_devices())
+    why = "" if wp.get_cuda_driver_version() is not None else " (Warp found no CUDA driver)"
+    return f"unknown Warp device {device!r}; this machine has: {names}{why}"
 
 
 def float_array(name: str, value, shape_tail: tuple, ndim: int) -> np.ndarray:

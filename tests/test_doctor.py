@@ -44,6 +44,7 @@ def test_doctor_passes_on_repo(tmp_path, capsys):
                  "rerun-sdk", "usd-core"):
         assert report["versions"][name], name
     assert "cpu" in report["devices"]["warp"]["devices"]
+    assert isinstance(report["devices"]["warp"]["cuda_driver"], bool)
     assert isinstance(report["devices"]["torch"]["cuda_available"], bool)
     assert Path(report["kernel_cache"]["path"]).is_dir() and report["kernel_cache"]["bytes"] >= 0
     assert report["assets"]["files_checked"] == len(parse_checksums((ASSETS / CHECKSUM_FILE).read_text()))

@@ -37,8 +37,8 @@ class DoctorReport:
     Attributes:
         versions: distribution name -> installed version ("python" -> interpreter version);
             ``None`` where not installed.
-        devices: ``{"torch": {"cuda_available", "cuda_devices"}, "warp": {"devices", "cuda_devices"}}``
-            (device names as strings; empty lists where none).
+        devices: ``{"torch": {"cuda_available", "cuda_devices"}, "warp": {"devices", "cuda_devices", "cuda_driver"}}``
+            (device names as strings; empty lists where none; ``cuda_driver`` False where Warp found no NVIDIA driver).
         kernel_cache: ``{"path", "files", "bytes"}`` of Warp's kernel cache directory.
         assets: ``{"path", "files_checked"}`` of the bundled asset directory.
         failures: one line per failing check; empty when everything passed.
@@ -173,19 +173,22 @@ def warp_devices_and_cache() -> tuple[dict, dict]:
     """Initialise Warp (quietly) and return its devices and its kernel cache directory.
 
     Returns:
-        ``({"devices": ["cpu", "cuda:0 (NVIDIA H100 ...)", ...], "cuda_devices": [...]},
+        ``({"devices": ["cpu", "cuda:0 (NVIDIA H100 ...)", ...], "cuda_devices": [...], "cuda_driver": bool},
         {"path": str, "files": int, "bytes": int})``.
     """
     import warp as wp
 
+    from morph_warp.kernels.runtime import NO_CUDA_DRIVER_LINE, call_dropping_stderr_lines
+
     level = wp.config.log_level
     wp.config.log_level = max(level, wp.LOG_WARNING)  # no start-up banner: the report lists the same
     try:
-        wp.init()
+        call_dropping_stderr_lines(wp.init, NO_CUDA_DRIVER_LINE)  # the report says it: "no CUDA driver"
     finally:
         wp.config.log_level = level
     devices = [_device_label(d) for d in wp.get_devices()]
     cuda = [_device_label(d) for d in wp.get_cuda_devices()]
+    driver = bool(cuda) or wp.get_cuda_driver_version() is not None
     cache = Path(wp.config.kernel_cache_dir)
     files = 0
     size = 0
@@ -194,7 +197,8 @@ def warp_devices_and_cache() -> tuple[dict, dict]:
             if p.is_file():
                 files += 1
                 size += p.stat().st_size
-    return {"devices": devices, "cuda_devices": cuda}, {"path": str(cache), "files": files, "bytes": size}
+    return ({"devices": devices, "cuda_devices": cuda, "cuda_driver": driver},
+            {"path": str(cache), "files": files, "bytes": size})
 
 
 def _device_label(device) -> str:
@@ -247,7 +251,8 @@ def format_report(report: DoctorReport) -> str:
         names = ", ".join(t["cuda_devices"]) or "none"
         lines.append(f"  torch: CUDA {'available' if t['cuda_available'] else 'not available'}; devices: {names}")
     w = report.devices.get("warp", {})
-    lines.append(f"  warp:  {w['error']}" if "error" in w else f"  warp:  {', '.join(w['devices'])}")
+    no_driver = "" if w.get("cuda_driver", True) else " (no CUDA driver found)"
+    lines.append(f"  warp:  {w['error']}" if "error" in w else f"  warp:  {', '.join(w['devices'])}{no_driver}")
     if report.kernel_cache:
         kc = report.kernel_cache
         lines.append(f"kernel cache: {kc['path']} ({kc['files']} files, {kc['bytes'] / 2**20:.1f} MiB)")

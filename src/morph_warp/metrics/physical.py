@@ -206,7 +206,9 @@ def metric_device(fallback: str = "cpu") -> str:
     Warp builds ship without the LLVM CPU JIT)."""
     import warp as wp
 
-    wp.init()
+    from morph_warp.kernels.runtime import init_warp
+
+    init_warp()
     return "cpu" if wp.is_cpu_available() else str(fallback)
 
 
