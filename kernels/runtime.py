@@ -80,9 +80,15 @@ def warp_device(device=None) -> wp.Device:
         raise ValueError(_unknown_device(device)) from exc
 
 
+def cuda_driver_found() -> bool:
+    """Whether Warp found an NVIDIA driver (it may still have no CUDA device). Call after Warp has started
+    (``init_warp``; ``morph-warp doctor`` starts it with its own log level)."""
+    return wp.get_cuda_driver_version() is not None
+
+
 def _unknown_device(device) -> str:
     names = ", ".join(str(d) for d in wp.get_devices())
-    why = "" if wp.get_cuda_driver_version() is not None else " (Warp found no CUDA driver)"
+    why = "" if cuda_driver_found() else " (Warp found no CUDA driver)"
     return f"unknown Warp device {device!r}; this machine has: {names}{why}"
 
 

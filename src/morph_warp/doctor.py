@@ -178,7 +178,7 @@ def warp_devices_and_cache() -> tuple[dict, dict]:
     """
     import warp as wp
 
-    from morph_warp.kernels.runtime import NO_CUDA_DRIVER_LINE, call_dropping_stderr_lines
+    from morph_warp.kernels.runtime import NO_CUDA_DRIVER_LINE, call_dropping_stderr_lines, cuda_driver_found
 
     level = wp.config.log_level
     wp.config.log_level = max(level, wp.LOG_WARNING)  # no start-up banner: the report lists the same
@@ -188,7 +188,7 @@ def warp_devices_and_cache() -> tuple[dict, dict]:
         wp.config.log_level = level
     devices = [_device_label(d) for d in wp.get_devices()]
     cuda = [_device_label(d) for d in wp.get_cuda_devices()]
-    driver = bool(cuda) or wp.get_cuda_driver_version() is not None
+    driver = cuda_driver_found()
     cache = Path(wp.config.kernel_cache_dir)
     files = 0
     size = 0
