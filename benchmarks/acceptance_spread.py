@@ -32,13 +32,11 @@ import _report  # noqa: E402
 
 def moved_rigidly(motion, angle: float, shift_xy):
     """``motion`` turned by ``angle`` radians about the vertical through its first root position, then shifted by
-    ``shift_xy`` (2,) metres along the floor (Z-up metres in and out)."""
-    from morph_warp.motion.augment import rotate_heading
+    ``shift_xy`` (2,) metres along the floor (Z-up metres in and out): ``pipeline.retry.FloorMove``, as refine's
+    retries move a clip."""
+    from morph_warp.pipeline.retry import FloorMove
 
-    turned = rotate_heading(motion, angle)
-    shift = np.array([shift_xy[0], shift_xy[1], 0.0])
-    root = None if turned.root_translation is None else turned.root_translation + shift
-    return turned.copy(joints=turned.joints + shift, root_translation=root)
+    return FloorMove.about_start(motion, angle, shift_xy).motion(motion)
 
 
 def moved_sets(motions, repeats: int, shift_m: float, seed: int) -> list[list]:

@@ -7,7 +7,8 @@ Generates ``--count`` procedural clips of ``--seconds`` (``--artifacts random``,
 `morph-warp generate`) into a temporary directory, reads them back, refines a few first in an env of the timed
 call's world count (kernel compiles and module loads are not timed; the timed call's env still captures its own
 graph in its first step, which the simulate stage's parts show), then refines all of them in one call of
-``pipeline.refine.refine_motions`` with ``--batch`` parallel worlds and times its stages: prepare
+``pipeline.retry.refine_with_retries`` (``pipeline.refine.refine_motions``, then ``--retries`` more tries of the
+rejected clips, as ``morph-warp refine``) with ``--batch`` parallel worlds and times its stages: prepare
 (preprocess + input metrics, CPU), env build, simulate (physics + policy), metrics (resampling,
 MPJPE, selection, output metrics, CPU). Real-time factor = seconds of motion / wall seconds, for the
 simulation alone and for the whole call. Writes ``benchmarks/results/<--name>.json``.
@@ -51,6 +52,9 @@ def main(argv=None) -> int:
                     help="refine_motions(prebuild_worlds=): build the env's humanoid worlds in a thread during the "
                          "prepare stage; 'both' times a call without, then one with, and prints them side by side "
                          "(the table and the file's other fields are the second call's; default off)")
+    ap.add_argument("--retries", type=int, default=None,
+                    help="refine's --retries: more tries of the rejected clips, moved along the floor, inside the timed "
+                         "call (default: refine's default, pipeline.retry.DEFAULT_RETRIES)")
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     ap.add_argument("--decompose", action=argparse.BooleanOptionalAction, default=True,
                     help="after the timed call, step an env of the same world count for the same number of steps four "
@@ -66,7 +70,9 @@ def main(argv=None) -> int:
     from morph_warp.motion.procedural.dataset import SetConfig, generate_set
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.refine import read_inputs, refine_motions
+    from morph_warp.pipeline.retry import DEFAULT_RETRIES, refine_with_retries, retry_summary
 
+    retries = DEFAULT_RETRIES if args.retries is None else args.retries
     policy = load_policy(args.checkpoint, device=args.device)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -83,9 +89,9 @@ def main(argv=None) -> int:
     calls = {}
     for prebuild in {"off": (False,), "on": (True,), "both": (False, True)}[args.prebuild_worlds]:
         t0 = time.perf_counter()
-        result = refine_motions(motions, policy, device=args.device, batch=args.batch, workers=args.refine_workers,
-                                chunk_s=args.chunk_seconds, chunk_overlap_s=args.chunk_overlap_seconds,
-                                prebuild_worlds=prebuild)
+        result = refine_with_retries(motions, policy, retries=retries, device=args.device, batch=args.batch,
+                                     workers=args.refine_workers, chunk_s=args.chunk_seconds,
+                                     chunk_overlap_s=args.chunk_overlap_seconds, prebuild_worlds=prebuild)
         wall = time.perf_counter() - t0
         calls["on" if prebuild else "off"] = dict(result.timings, whole_call_s=wall,
                                                   prebuilt_worlds=result.stats["prebuilt_worlds"])
@@ -108,6 +114,8 @@ def main(argv=None) -> int:
     sim_factor, total_factor = motion_s / tm["simulate_s"], motion_s / wall
     print(f"simulation {sim_factor:,.0f}x real time, whole call {total_factor:,.0f}x "
           f"(target >= {TARGET_FACTOR:,.0f}x); IFR {summary.get('ifr')}")
+    if retry_summary(result):
+        print(f"{retry_summary(result)}; every stage's seconds above include the tries")
     parts = result.stats.get("simulate_parts") or {}
     if parts:
         loop_s = tm["simulate_s"] - sum(parts.get(k, 0.0) for k in ("start_s", "first_step_s", "download_s"))
@@ -125,7 +133,8 @@ def main(argv=None) -> int:
         "chunk_overlap_s": args.chunk_overlap_seconds, "units": result.stats["units"], "worlds": result.stats["worlds"], "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
         "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition,
-        "prebuild_worlds": args.prebuild_worlds, "prebuild_calls": calls})
+        "prebuild_worlds": args.prebuild_worlds, "prebuild_calls": calls, "retries": retries,
+        "retried_clips": result.stats.get("retried_clips"), "retry_accepted": result.stats.get("retry_accepted")})
     return 0
 
 

@@ -49,6 +49,7 @@ STAGES = {"prepare": "preparing", "simulate": "simulating", "select": "selecting
 def add_parser(sub) -> None:
     from morph_warp.cli.common import add_input_arguments
     from morph_warp.pipeline.refine import BATCH_DEFAULT_TEXT
+    from morph_warp.pipeline.retry import DEFAULT_RETRIES
 
     p = sub.add_parser("refine", help=HELP, description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", metavar="IN", help="motion files or directories (any supported format)")
@@ -65,7 +66,13 @@ def add_parser(sub) -> None:
     p.add_argument("--tau", type=float, default=0.5,
                    help="imitation selection: keep the refined motion when its MPJPE to the input is below this, "
                         "metres (default: 0.5)")
-    p.add_argument("--seed", type=int, default=0, help="seed of torch and the simulator's random stream (default: 0)")
+    p.add_argument("--retries", type=int, default=DEFAULT_RETRIES, metavar="N",
+                   help="refine each clip that selection rejected up to N more times, each time turned about the "
+                        "vertical and shifted along the floor (the same task for the physics, other rounding), and "
+                        "keep the first try accepted, moved back into place; 0: one pass only "
+                        f"(default: {DEFAULT_RETRIES})")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of torch, the simulator's random stream and the retries' moves (default: 0)")
     p.add_argument("--json", metavar="REPORT", default=None, help="also write per-clip verdicts, metrics and timings as JSON")
     p.add_argument("--rerun", metavar="FILE.rrd", default=None,
                    help="record input and refined skeletons side by side, foot contacts, rewards and MPJPE per clip "
@@ -112,6 +119,8 @@ def _check_arguments(args) -> None:
         raise InputError("--batch", f"must be >= 1, got {args.batch}")
     if args.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {args.seed}")
+    if args.retries < 0:
+        raise InputError("--retries", f"must be >= 0, got {args.retries}")
     if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds >= 0):
         raise InputError("--chunk-seconds", f"must be a number >= 0 (0: no chunking), got {args.chunk_seconds}")
     if not (math.isfinite(args.chunk_overlap_seconds) and args.chunk_overlap_seconds >= 0):
@@ -149,6 +158,7 @@ def _verdict(clip) -> str:
 def format_report(result) -> str:
     """The end-of-run text: per-clip rows (up to 20 clips), the before/after table, IFR and speed."""
     from morph_warp.cli.table import format_table
+    from morph_warp.pipeline.retry import retry_summary
 
     lines = []
     if len(result.clips) <= PER_CLIP_ROWS:
@@ -170,6 +180,9 @@ def format_report(result) -> str:
     lines.append(f"simulated {sim_s:.1f} s of motion in {wall:.1f} s{rate} on {result.settings.get('device')}; "
                  f"total {result.timings['total_s']:.1f} s")
     stats = getattr(result, "stats", None) or {}
+    retried = retry_summary(result)
+    if retried:
+        lines.append(retried)
     if stats.get("chunked_clips"):
         lines.append(f"{stats['chunked_clips']} clips longer than {result.settings.get('chunk_s'):g} s simulated in "
                      f"overlapping chunks ({stats['units']} clips and chunks on {stats['worlds']} worlds)")
@@ -183,8 +196,9 @@ def run(args) -> int:
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline import chunks, shards
-    from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs, refine_motions
+    from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs
     from morph_warp.pipeline.refine_outputs import write_outputs
+    from morph_warp.pipeline.retry import refine_with_retries
     from morph_warp.pipeline.train import check_device
 
     if args.batch is None:
@@ -217,7 +231,7 @@ def run(args) -> int:
             from morph_warp.pipeline.refine import run_settings
 
             meta = {**run_settings(policy, args.device, args.batch, args.seed, args.tau, world_count, chunk_s,
-                                   args.chunk_overlap_seconds), "ifr": None, "up_axis": up_axis,
+                                   args.chunk_overlap_seconds), "retries": args.retries, "ifr": None, "up_axis": up_axis,
                     "morph_warp_version": __version__, **meta_extra}
             print(f"shard {shard[0]}/{shard[1]} holds no clips; wrote {shards.write_empty_shard(args.out, meta, up_axis)}")
             return 0
@@ -232,11 +246,18 @@ def run(args) -> int:
                                file=sys.stderr, leave=False, dynamic_ncols=True)
         bars[stage].update(count)
 
+    def on_retry(attempt: int, clips: int) -> None:
+        for bar in bars.values():
+            bar.close()
+        bars["retry"] = tqdm(total=clips, desc=f"retry {attempt}, rejected clips moved", unit="clip", file=sys.stderr,
+                             leave=False, dynamic_ncols=True)
+
     try:
-        result = refine_motions(motions, policy, device=args.device, batch=args.batch, tau_m=args.tau, seed=args.seed,
-                                record=args.rerun is not None, progress=progress, world_count=world_count,
-                                chunk_s=chunk_s, chunk_overlap_s=args.chunk_overlap_seconds,
-                                warn=lambda line: tqdm.write(line, file=sys.stderr), workers=args.workers)
+        result = refine_with_retries(motions, policy, retries=args.retries, seed=args.seed, device=args.device,
+                                     batch=args.batch, tau_m=args.tau, record=args.rerun is not None, progress=progress,
+                                     world_count=world_count, chunk_s=chunk_s, chunk_overlap_s=args.chunk_overlap_seconds,
+                                     warn=lambda line: tqdm.write(line, file=sys.stderr), workers=args.workers,
+                                     on_retry=on_retry)
     finally:
         for bar in bars.values():
             bar.close()

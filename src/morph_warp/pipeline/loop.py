@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from morph_warp.errors import InputError
+from morph_warp.pipeline.retry import DEFAULT_RETRIES
 from morph_warp.generator.finetune import FinetuneConfig
 
 LOOP_JSON = "loop.json"
@@ -101,6 +102,8 @@ class LoopConfig:
     """what the generator is fine-tuned on: selected (the paper: refined motion where accepted, else the input) or accepted (only the accepted refined motions)"""
     tau: float = 0.5
     """imitation selection threshold: MPJPE between input and refined motion, metres"""
+    retries: int = DEFAULT_RETRIES
+    """refine each rejected clip up to this many more times, moved along the floor, keeping the first try accepted (as morph-warp refine --retries)"""
     control: bool = False
     """built-in generator only: each round also fine-tunes a copy of its input generator on the same samples unrefined (self-training without the refiner) and measures it on the held-out prompts with the same refiner (round_k/generator_control.pt, heldout_control.npz/.json; the row's heldout_control), which tells what the refinement adds to fine-tuning on one's own samples"""
     batch: int | None = None
@@ -131,7 +134,7 @@ def check(cfg: LoopConfig) -> None:
     from morph_warp.pipeline.train import check_device
 
     for name, low in (("rounds", 1), ("samples", 1), ("heldout", 1), ("batch", 1), ("sample_batch", 1),
-                      ("pretrain_clips", 2), ("pretrain_steps", 1)):
+                      ("pretrain_clips", 2), ("pretrain_steps", 1), ("retries", 0)):
         if getattr(cfg, name) is not None and getattr(cfg, name) < low:
             raise InputError("--" + name.replace("_", "-"), f"must be >= {low}, got {getattr(cfg, name)}")
     if cfg.seed < 0:
@@ -304,7 +307,7 @@ def train_refiner(cfg: LoopConfig, k: int, round_dir: Path, samples_path: Path, 
 def _refine(cfg: LoopConfig, policy, motions, log, what: str):
     from tqdm import tqdm
 
-    from morph_warp.pipeline.refine import refine_motions
+    from morph_warp.pipeline.retry import refine_with_retries
 
     bar = tqdm(total=len(motions), desc=f"refining {what}", unit="clip", file=sys.stderr, leave=False,
                disable=len(motions) < 8)
@@ -314,8 +317,8 @@ def _refine(cfg: LoopConfig, policy, motions, log, what: str):
             bar.update(count)
 
     try:
-        result = refine_motions(motions, policy, device=cfg.device, batch=cfg.batch, tau_m=cfg.tau, seed=cfg.seed,
-                                progress=progress)
+        result = refine_with_retries(motions, policy, retries=cfg.retries, seed=cfg.seed, device=cfg.device,
+                                     batch=cfg.batch, tau_m=cfg.tau, progress=progress)
     finally:
         bar.close()
     s = result.summary()

@@ -125,7 +125,10 @@ class RefineResult:
         return summarize(self.clips, self.tau_m)
 
     def simulated_seconds(self) -> float:
-        """Seconds of motion simulated (frames actually stepped, at the policy rate)."""
+        """Seconds of motion simulated (frames actually stepped, at the policy rate); after retries
+        (``pipeline.retry``) over every pass, ``stats["simulated_motion_s"]``."""
+        if "simulated_motion_s" in self.stats:
+            return float(self.stats["simulated_motion_s"])
         return float(sum(s.body_q.shape[0] for s in self.simulated)) / self.control_hz
 
 

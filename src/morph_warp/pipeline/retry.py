@@ -1,0 +1,177 @@
+"""Second tries for rejected clips: refine them again moved rigidly along the floor, keep a try that is accepted.
+
+Which borderline clips a policy completes is partly rounding: the same clip turned about the vertical and shifted
+along the floor is the same task for the physics (the floor is level and unbounded, the policy observes in its
+heading frame, preprocessing commutes with the move), yet it passes or fails with other rounding
+(``benchmarks/acceptance_spread.py``: 2-3 of the 14 shared clips change verdict between placements). So
+``refine_with_retries`` refines the clips imitation selection rejected once more per try, each moved by a
+:class:`FloorMove` drawn from the seed, and keeps the first try accepted, moved back exactly into the input's place.
+Clips that no try completes keep their first verdict (their input is selected). Every kept result is a real
+simulation of the clip; only the rounding that decided it differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from morph_warp.errors import InputError
+from morph_warp.motion import quat
+
+# tries of a rejected clip when the caller gives none (``morph-warp refine --retries``)
+DEFAULT_RETRIES = 1
+# a try's shift along each floor axis is drawn from [-SHIFT_M, SHIFT_M] metres (as acceptance_spread's default)
+SHIFT_M = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class FloorMove:
+    """A turn by ``angle`` radians about the vertical through ``pivot`` (x, y), then a shift by ``shift`` (x, y),
+    metres, in our Z-up frame: a point x goes to pivot + R (x - pivot) + shift."""
+
+    angle: float
+    pivot: tuple
+    shift: tuple
+
+    @staticmethod
+    def about_start(motion, angle: float, shift_xy) -> "FloorMove":
+        """The move by ``angle`` and ``shift_xy`` (2,) about ``motion``'s first root position (its first joint when
+        it has no root translation)."""
+        root0 = motion.root_translation[0] if motion.root_translation is not None else motion.joints[0, 0]
+        return FloorMove(float(angle), (float(root0[0]), float(root0[1])), (float(shift_xy[0]), float(shift_xy[1])))
+
+    @staticmethod
+    def draw(motion, rng: np.random.Generator, shift_m: float = SHIFT_M) -> "FloorMove":
+        """A random move of ``motion`` about its start: angle uniform in [-pi, pi), shift uniform in
+        [-shift_m, shift_m] on each floor axis."""
+        angle = rng.uniform(-np.pi, np.pi)
+        return FloorMove.about_start(motion, angle, rng.uniform(-shift_m, shift_m, 2))
+
+    def _turn(self, sign: float) -> np.ndarray:
+        return quat.from_axis_angle(np.array([0.0, 0.0, sign * self.angle]))
+
+    def _centre(self) -> np.ndarray:
+        return np.array([self.pivot[0], self.pivot[1], 0.0])
+
+    def points(self, x: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """Points (..., 3) moved (or, ``inverse``, moved back), float64."""
+        x = np.asarray(x, np.float64)
+        centre, shift = self._centre(), np.array([self.shift[0], self.shift[1], 0.0])
+        if inverse:
+            return centre + quat.rotate(self._turn(-1.0), x - centre - shift)
+        return centre + quat.rotate(self._turn(1.0), x - centre) + shift
+
+    def orientations(self, q: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """World orientations (..., 4) xyzw turned with the move (or back), float64."""
+        q = np.asarray(q, np.float64)
+        turn = np.broadcast_to(self._turn(-1.0 if inverse else 1.0), q.shape)
+        return quat.multiply(turn, q)
+
+    def motion(self, motion):
+        """``motion`` moved: joints and root translation as points, the root's rotation turned."""
+        rotations = None
+        if motion.rotations is not None:
+            rotations = motion.rotations.astype(np.float64).copy()
+            rotations[:, 0] = self.orientations(rotations[:, 0])
+        root = None if motion.root_translation is None else self.points(motion.root_translation)
+        return motion.copy(joints=self.points(motion.joints), rotations=rotations, root_translation=root)
+
+    def body_q(self, body_q: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """Body transforms (..., 7) (px, py, pz, qx, qy, qz, qw) moved (or back), float32."""
+        out = np.empty(np.shape(body_q), np.float32)
+        out[..., :3] = self.points(body_q[..., :3], inverse)
+        out[..., 3:] = self.orientations(body_q[..., 3:], inverse)
+        return out
+
+
+
+def _moved_back(clip, sim, first, move: FloorMove, attempt: int):
+    """(RefinedClip, SimulatedClip) of a try, moved back into the input's place; ``first`` is the clip's first
+    RefinedClip, whose input joints, metrics of the input and source it keeps (the metrics are invariant to the
+    move; these are the input's own, not the moved copy's). MPJPE and the metrics of the refined motion are
+    invariant too."""
+    rotations = clip.refined_rotations.astype(np.float64)
+    rotations[:, 0] = move.orientations(rotations[:, 0], inverse=True)
+    source = dict(first.source, retry={"attempt": attempt, "angle_rad": move.angle, "pivot_m": list(move.pivot),
+                                       "shift_m": list(move.shift)})
+    back = dataclasses.replace(
+        clip, input_joints=first.input_joints, refined_joints=move.points(clip.refined_joints, inverse=True),
+        refined_body_q=move.body_q(clip.refined_body_q, inverse=True), refined_rotations=rotations,
+        refined_root_translation=move.points(clip.refined_root_translation, inverse=True),
+        metrics_before=first.metrics_before,
+        metrics_after=clip.metrics_refined if clip.accepted else first.metrics_before, source=source)
+    sim_back = dataclasses.replace(sim, body_q=move.body_q(sim.body_q, inverse=True),
+                                   reference_pos=move.points(sim.reference_pos, inverse=True).astype(np.float32))
+    return back, sim_back
+
+
+def _add_timings(total: dict, more: dict) -> dict:
+    """Two dicts of numbers added key by key (a missing key counts 0)."""
+    return {k: total.get(k, 0.0) + more.get(k, 0.0) for k in set(total) | set(more)}
+
+
+def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progress=None, on_retry=None, **refine_kwargs):
+    """``pipeline.refine.refine_motions`` of ``motions``, then up to ``retries`` more tries of the clips it rejected.
+
+    Try ``a`` (1..retries) refines every clip still rejected moved by ``FloorMove.draw`` (one draw per clip and try,
+    from a generator seeded with (``seed``, a)), with the same settings; an accepted try replaces the clip's
+    result, moved back. With ``tau_m`` 0 no clip is accepted and no try runs. ``progress(stage, count)`` hears the
+    first pass's stages, then ``("retry", count)`` as clips of a try finish simulating; ``on_retry(attempt, clips)``
+    is told before each try how many clips it refines.
+
+    Returns the ``RefineResult`` with the first pass's inputs and order; ``timings`` and ``stats["simulate_parts"]``
+    summed over the passes,
+    ``stats["retried_clips"]`` (clips tried per try), ``stats["retry_accepted"]`` (accepted per try),
+    ``stats["simulated_motion_s"]`` (seconds of motion simulated over every pass, which
+    ``RefineResult.simulated_seconds`` then reports), ``settings["retries"]``.
+    """
+    from morph_warp.pipeline.refine import refine_motions
+
+    retries = check_retries(retries)
+    report = progress or (lambda stage, count: None)
+    motions = list(motions)
+    result = refine_motions(motions, policy, seed=seed, progress=report, **refine_kwargs)
+    tried, gained = [], []
+    simulated_s = result.simulated_seconds()
+    for attempt in range(1, retries + 1):
+        rejected = [i for i, c in enumerate(result.clips) if not c.accepted]
+        if not rejected or not result.tau_m > 0:
+            break
+        rng = np.random.default_rng([int(seed), attempt])
+        moves = [FloorMove.draw(motions[i], rng) for i in rejected]
+        if on_retry is not None:
+            on_retry(attempt, len(rejected))
+        again = refine_motions([m.motion(motions[i]) for m, i in zip(moves, rejected)], policy, seed=seed,
+                               progress=lambda stage, count: report("retry", count) if stage == "simulate" else None,
+                               **dict(refine_kwargs, world_count=None))
+        kept = 0
+        for i, move, clip, sim in zip(rejected, moves, again.clips, again.simulated):
+            if clip.accepted:
+                result.clips[i], result.simulated[i] = _moved_back(clip, sim, result.clips[i], move, attempt)
+                kept += 1
+        tried.append(len(rejected))
+        gained.append(kept)
+        simulated_s += again.simulated_seconds()
+        result.timings = _add_timings(result.timings, again.timings)
+        parts = _add_timings(result.stats.get("simulate_parts") or {}, again.stats.get("simulate_parts") or {})
+        result.stats = dict(result.stats, simulate_parts=parts)
+    result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, simulated_motion_s=simulated_s)
+    result.settings = dict(result.settings, retries=int(retries))
+    return result
+
+
+def retry_summary(result) -> str | None:
+    """One report line on the tries, or None when none ran."""
+    tried, gained = result.stats.get("retried_clips") or [], result.stats.get("retry_accepted") or []
+    if not tried:
+        return None
+    parts = [f"try {a}: {g} of {t}" for a, (t, g) in enumerate(zip(tried, gained), start=1)]
+    return f"retried rejected clips moved along the floor; accepted {sum(gained)} more ({', '.join(parts)})"
+
+
+def check_retries(retries) -> int:
+    """``retries`` as an int >= 0, else InputError for ``--retries``."""
+    if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
+        raise InputError("--retries", f"must be an integer >= 0, got {retries}")
+    return int(retries)
