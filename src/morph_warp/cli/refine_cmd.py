@@ -17,8 +17,11 @@ humanoid and simulates all clips in parallel worlds from their first frame with 
 action, with the simulation settings the policy was trained with (its saved env config: rates, floor
 contact, gains; the bundled policy's contact is 0.0125 s at 180 Hz solver steps). Imitation
 selection: a clip whose refined motion stays within --tau (MPJPE, metres) of the input keeps the
-refined motion, else the input (IFR = share kept as input). OUT (.npz) holds, per clip, the input,
-the refined joints, body transforms, local rotations, root translation, the MPJPE, the verdict and
+refined motion, else the input (IFR = share kept as input). A rejected clip is refined again up to
+--retries times, each time turned about the vertical and shifted along the floor (the same task for the
+physics with other rounding: which borderline clips pass is partly rounding); the first accepted try is
+kept, moved back into the input's place, and its source records the move. OUT (.npz) holds, per
+clip, the input, the refined joints, body transforms, local rotations, root translation, the MPJPE, the verdict and
 the metrics before and after (schema: morph_warp.motion.formats.refined); it is written last and
 atomically. Prints a before/after metrics table.
 
