@@ -119,6 +119,7 @@ def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsy
     assert "retried rejected clips moved along the floor; accepted 0 more (try 1: 0 of 1)" in out.getvalue()
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["settings"]["retries"] == 1 and report["simulation"]["retried_clips"] == [1]
+    assert report["clips"][0]["retry"] is None  # no try was kept
     capsys.readouterr()
     code = main(["refine", SAMPLE, str(tmp_path / "bad.npz"), "--retries", "-1"])
     err = capsys.readouterr().err.strip()

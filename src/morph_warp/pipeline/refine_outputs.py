@@ -96,11 +96,13 @@ def rollout_trace(result: RefineResult):
 
 
 def report_dict(result: RefineResult) -> dict:
-    """The ``--json`` report: per clip verdicts and metrics, the summary, settings and timings."""
+    """The ``--json`` report: per clip verdicts and metrics (``retry``: the floor move of the try that was kept, else
+    None; ``pipeline.retry``), the summary, settings and timings."""
     clips = [{"name": c.name, "condition": c.condition, "frames": int(c.input_joints.shape[0]), "fps": c.fps,
               "refined_frames": int(c.refined_joints.shape[0]), "simulated_frames": c.simulated_frames,
               "accepted": c.accepted, "failed": c.failed, "mpjpe_mm": c.mpjpe_mm, "before": c.metrics_before,
-              "after": c.metrics_after, "refined": c.metrics_refined} for c in result.clips]
+              "after": c.metrics_after, "refined": c.metrics_refined,
+              "retry": (c.source or {}).get("retry")} for c in result.clips]
     sim_s = result.simulated_seconds()
     speed = {"simulated_motion_s": sim_s, "simulate_wall_s": result.timings["simulate_s"],
              "real_time_factor": sim_s / result.timings["simulate_s"] if result.timings["simulate_s"] > 0 else None}
