@@ -328,11 +328,13 @@ def _refine(cfg: LoopConfig, policy, motions, log, what: str):
 
 
 def _part(result, start: int, stop: int):
-    """The clips [start, stop) of a RefineResult as a RefineResult of their own."""
+    """The clips [start, stop) of a RefineResult as a RefineResult of their own (its simulated seconds those of its
+    kept simulations: the whole run's count over every retry, ``stats["simulated_motion_s"]``, is not split)."""
     import dataclasses
 
+    stats = {k: v for k, v in result.stats.items() if k != "simulated_motion_s"}
     return dataclasses.replace(result, clips=result.clips[start:stop], inputs=result.inputs[start:stop],
-                               simulated=result.simulated[start:stop])
+                               simulated=result.simulated[start:stop], stats=stats)
 
 
 def evaluation(result) -> dict:

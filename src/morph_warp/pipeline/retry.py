@@ -85,7 +85,6 @@ class FloorMove:
         return out
 
 
-
 def _moved_back(clip, sim, first, move: FloorMove, attempt: int):
     """(RefinedClip, SimulatedClip) of a try, moved back into the input's place; ``first`` is the clip's first
     RefinedClip, whose input joints, metrics of the input and source it keeps (the metrics are invariant to the
@@ -144,7 +143,7 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
             on_retry(attempt, len(rejected))
         again = refine_motions([m.motion(motions[i]) for m, i in zip(moves, rejected)], policy, seed=seed,
                                progress=lambda stage, count: report("retry", count) if stage == "simulate" else None,
-                               **dict(refine_kwargs, world_count=None))
+                               **dict(refine_kwargs, world_count=None))  # a try's env fits its own clips
         kept = 0
         for i, move, clip, sim in zip(rejected, moves, again.clips, again.simulated):
             if clip.accepted:
