@@ -15,10 +15,12 @@ from morph_warp.pipeline.retry import FloorMove
 from _tiny import SAMPLE
 
 
-def _sample():
+def _sample(frames: int | None = None):
+    """The bundled MDM sample (196 frames at 20 fps), or its first ``frames`` (shorter refines)."""
     from morph_warp.pipeline.refine import read_inputs
 
-    return read_inputs([SAMPLE])[0]
+    clip = read_inputs([SAMPLE])[0]
+    return clip if frames is None else clip.frames(0, frames)
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +73,7 @@ def test_a_try_moved_back_lies_where_the_input_is_with_its_own_error(policy):
     from morph_warp.pipeline.refine import refine_motions
     from morph_warp.pipeline.retry import _moved_back
 
-    clip = _sample()
+    clip = _sample(60)
     move = FloorMove.about_start(clip, 2.0, (0.7, -0.4))
     first = refine_motions([clip], policy, device="cpu", workers=1)
     again = refine_motions([move.motion(clip)], policy, device="cpu", workers=1)
@@ -95,7 +97,7 @@ def test_retries_try_every_rejected_clip_and_keep_the_first_pass_when_none_is_ac
     from morph_warp.pipeline.refine import refine_motions
     from morph_warp.pipeline.retry import refine_with_retries, retry_summary
 
-    clip = _sample()
+    clip = _sample(40)
     heard = []
     plain = refine_motions([clip], policy, device="cpu", workers=1, tau_m=1e-4)
     tried = refine_with_retries([clip], policy, retries=2, device="cpu", workers=1, tau_m=1e-4,
@@ -110,10 +112,10 @@ def test_retries_try_every_rejected_clip_and_keep_the_first_pass_when_none_is_ac
     assert none.stats["retried_clips"] == [] and retry_summary(none) is None
 
 
-def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsys):
+def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsys, tiny_checkpoint):
     out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = main(["refine", SAMPLE, str(tmp_path / "out.npz"), "--tau", "0.0001", "--retries", "1",
+    with contextlib.redirect_stdout(out):  # the tiny policy fails the sample within a few steps: short passes
+        code = main(["refine", SAMPLE, str(tmp_path / "out.npz"), "--checkpoint", str(tiny_checkpoint), "--retries", "1",
                      "--json", str(tmp_path / "r.json")])
     assert code == 0
     assert "retried rejected clips moved along the floor; accepted 0 more (try 1: 0 of 1)" in out.getvalue()
