@@ -111,6 +111,7 @@ def add_parser(sub) -> None:
 
 def _check_arguments(args) -> None:
     from morph_warp.errors import InputError
+    from morph_warp.pipeline.retry import check_retries
 
     if Path(args.out).suffix.lower() != ".npz":
         raise InputError(args.out, "OUT must be a .npz file")
@@ -122,8 +123,7 @@ def _check_arguments(args) -> None:
         raise InputError("--batch", f"must be >= 1, got {args.batch}")
     if args.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {args.seed}")
-    if args.retries < 0:
-        raise InputError("--retries", f"must be >= 0, got {args.retries}")
+    check_retries(args.retries)
     if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds >= 0):
         raise InputError("--chunk-seconds", f"must be a number >= 0 (0: no chunking), got {args.chunk_seconds}")
     if not (math.isfinite(args.chunk_overlap_seconds) and args.chunk_overlap_seconds >= 0):
