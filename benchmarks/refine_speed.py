@@ -55,6 +55,10 @@ def main(argv=None) -> int:
     ap.add_argument("--retries", type=int, default=None,
                     help="refine's --retries: more tries of the rejected clips, moved along the floor, inside the timed "
                          "call (default: refine's default, pipeline.retry.DEFAULT_RETRIES)")
+    ap.add_argument("--retry-mode", choices=("sequential", "parallel", "both"), default=None,
+                    help="refine's --retry-mode; 'both' times a call with sequential tries, then one with parallel "
+                         "tries, and prints them side by side (the table and the file's other fields are the second "
+                         "call's; default: refine's default, pipeline.retry.DEFAULT_RETRY_MODE)")
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     ap.add_argument("--decompose", action=argparse.BooleanOptionalAction, default=True,
                     help="after the timed call, step an env of the same world count for the same number of steps four "
@@ -66,13 +70,17 @@ def main(argv=None) -> int:
 
     if not args.seconds >= MIN_SECONDS:
         ap.error(f"--seconds must be >= {MIN_SECONDS} (the shortest procedural clip)")
+    if args.retry_mode == "both" and args.prebuild_worlds == "both":
+        ap.error("--retry-mode both and --prebuild-worlds both cannot be combined (one side by side a run)")
 
     from morph_warp.motion.procedural.dataset import SetConfig, generate_set
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.refine import read_inputs, refine_motions
-    from morph_warp.pipeline.retry import DEFAULT_RETRIES, refine_with_retries, retry_summary
+    from morph_warp.pipeline.retry import DEFAULT_RETRIES, DEFAULT_RETRY_MODE, placements, refine_with_retries, retry_summary
 
     retries = DEFAULT_RETRIES if args.retries is None else args.retries
+    mode = DEFAULT_RETRY_MODE if args.retry_mode is None else args.retry_mode
+    modes = ("sequential", "parallel") if mode == "both" else (mode,)
     policy = load_policy(args.checkpoint, device=args.device)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -84,21 +92,27 @@ def main(argv=None) -> int:
     # warm-up on 8 clips in an env of the timed call's world count, so that kernel loads and any compile that a world
     # count could still bring (sim.humanoid.SHARED_COLLISION_FIELDS: before them, one per new count) are not timed
     chunked = args.chunk_seconds < args.seconds
-    warm_worlds = args.batch if chunked else min(args.batch, len(motions))
-    refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)
+    for m in sorted({placements(retries, m, 0.5) for m in modes}):
+        warm_worlds = args.batch if chunked else min(args.batch, m * len(motions))
+        refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)
     calls = {}
+    labels = {False: "worlds built in the env", True: "prebuilt during prepare"}
     for prebuild in {"off": (False,), "on": (True,), "both": (False, True)}[args.prebuild_worlds]:
-        t0 = time.perf_counter()
-        result = refine_with_retries(motions, policy, retries=retries, device=args.device, batch=args.batch,
-                                     workers=args.refine_workers, chunk_s=args.chunk_seconds,
-                                     chunk_overlap_s=args.chunk_overlap_seconds, prebuild_worlds=prebuild)
-        wall = time.perf_counter() - t0
-        calls["on" if prebuild else "off"] = dict(result.timings, whole_call_s=wall,
-                                                  prebuilt_worlds=result.stats["prebuilt_worlds"])
+        for each in modes:
+            t0 = time.perf_counter()
+            result = refine_with_retries(motions, policy, retries=retries, device=args.device, batch=args.batch,
+                                         workers=args.refine_workers, chunk_s=args.chunk_seconds,
+                                         chunk_overlap_s=args.chunk_overlap_seconds, prebuild_worlds=prebuild, mode=each)
+            wall = time.perf_counter() - t0
+            key = (("on" if prebuild else "off") if len(modes) == 1 else each)
+            calls[key] = dict(result.timings, whole_call_s=wall, prebuilt_worlds=result.stats["prebuilt_worlds"],
+                              accepted=result.summary()["accepted"], worlds=result.stats["worlds"],
+                              label=labels[prebuild] if len(modes) == 1 else f"{each} tries")
     if len(calls) > 1:
-        keys = ["prepare_s", "worlds_wait_s", "env_build_s", "simulate_s", "input_metrics_wait_s", "metrics_s", "whole_call_s"]
-        print(_report.format_table(["stage (s)", "worlds built in the env", "prebuilt during prepare"],
-                                   [[k, calls["off"][k], calls["on"][k]] for k in keys]))
+        keys = ["prepare_s", "worlds_wait_s", "env_build_s", "simulate_s", "input_metrics_wait_s", "metrics_s",
+                "whole_call_s", "worlds", "accepted"]
+        print(_report.format_table(["stage (s)"] + [c["label"] for c in calls.values()],
+                                   [[k] + [c[k] for c in calls.values()] for k in keys]))
     tm = result.timings
     summary = result.summary()
     workers = result.stats["workers"]
@@ -133,7 +147,7 @@ def main(argv=None) -> int:
         "chunk_overlap_s": args.chunk_overlap_seconds, "units": result.stats["units"], "worlds": result.stats["worlds"], "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
         "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition,
-        "prebuild_worlds": args.prebuild_worlds, "prebuild_calls": calls, "retries": retries,
+        "prebuild_worlds": args.prebuild_worlds, "calls": calls, "retries": retries, "retry_mode": mode,
         "retried_clips": result.stats.get("retried_clips"), "retry_accepted": result.stats.get("retry_accepted")})
     return 0
 

@@ -127,3 +127,91 @@ def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert code == 2 and "--retries" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "bad.npz").exists()
+
+
+def test_a_moved_reference_is_the_reference_of_the_moved_clip(policy):
+    """Parallel tries move the prepared reference instead of preparing the moved input again: the same arrays, to
+    float32 rounding (orientations up to the sign of the quaternion)."""
+    from morph_warp.pipeline.refine import prepare_reference
+    from morph_warp.pipeline.retry import moved_reference_arrays
+
+    clip = _sample(60)
+    move = FloorMove.about_start(clip, 2.0, (0.7, -0.4))
+    hz = float(policy.env_config.control_hz)
+    _, parts = prepare_reference(clip, policy.max_tilt_deg, hz)
+    _, expected = prepare_reference(move.motion(clip), policy.max_tilt_deg, hz)
+    moved = moved_reference_arrays(parts, move)
+    assert set(moved) == set(expected) and all(moved[k].dtype == np.float32 for k in moved)
+
+    def same_rotation(a, b):
+        return np.minimum(np.abs(a - b).max(-1), np.abs(a + b).max(-1)).max()
+
+    assert np.abs(moved["body_pos"] - expected["body_pos"]).max() < 1e-5
+    assert same_rotation(moved["body_rot"], expected["body_rot"]) < 1e-4
+    assert np.abs(moved["body_vel"] - expected["body_vel"]).max() < 1e-3
+    assert np.abs(moved["body_angvel"] - expected["body_angvel"]).max() < 1e-2
+    q, qe = moved["joint_q"], expected["joint_q"]
+    assert np.abs(q[:, :3] - qe[:, :3]).max() < 1e-5 and same_rotation(q[:, 3:7], qe[:, 3:7]) < 1e-4
+    assert np.abs(q[:, 7:] - qe[:, 7:]).max() < 1e-3
+    assert np.abs(moved["joint_qd"] - expected["joint_qd"]).max() < 1e-2
+    assert np.abs(moved["body_pos"] - parts["body_pos"]).max() > 0.1  # it did move
+
+
+def test_parallel_tries_keep_the_first_placement_in_order_that_is_accepted(policy):
+    """Every placement is simulated in one pass; with tau just above the lowest error, the kept result is that
+    placement's, moved back into the input's place, and the placements after it are not selected."""
+    from morph_warp.pipeline.retry import refine_with_retries, retry_summary
+
+    clip = _sample(40)
+    rejected = refine_with_retries([clip], policy, retries=3, device="cpu", workers=1, tau_m=1e-4, mode="parallel")
+    verdicts = rejected.stats["placement_verdicts"][0]
+    assert rejected.stats["worlds"] == 4 and [v[0] for v in verdicts] == [False] * 4
+    assert rejected.stats["retried_clips"] == [1, 1, 1] and rejected.stats["retry_accepted"] == [0, 0, 0]
+    assert rejected.stats["retry_mode"] == "parallel" and rejected.settings["retry_mode"] == "parallel"
+    assert rejected.clips[0].mpjpe_mm == verdicts[0][1] and "retry" not in rejected.clips[0].source
+    errors = [v[1] for v in verdicts]
+    best = int(np.argmin(errors))
+    tau_mm = errors[best] + 0.5 * (min(e for e in errors if e > errors[best]) - errors[best])
+    kept = refine_with_retries([clip], policy, retries=3, device="cpu", workers=1, tau_m=tau_mm / 1000.0,
+                               mode="parallel")
+    again = kept.stats["placement_verdicts"][0]
+    assert [v[0] for v in again[:best + 1]] == [False] * best + [True] and again[best + 1:] == [None] * (3 - best)
+    assert [v[1] for v in again[:best + 1]] == errors[:best + 1]  # the same simulations: tau only selects
+    out = kept.clips[0]
+    assert out.accepted and out.mpjpe_mm == errors[best]
+    assert kept.stats["retried_clips"] == [1] * best and kept.stats["retry_accepted"] == [0] * (best - 1) + [1] * (best > 0)
+    if best:
+        assert out.source["retry"]["attempt"] == best and retry_summary(kept).startswith("retried rejected clips")
+    assert np.allclose(out.refined_joints[0], rejected.clips[0].refined_joints[0], atol=1e-3)  # moved back
+    assert np.array_equal(out.input_joints, clip.joints)
+    assert kept.simulated_seconds() == pytest.approx(4 * rejected.clips[0].simulated_frames / 30.0, rel=0.05)
+    none = refine_with_retries([clip], policy, retries=3, device="cpu", workers=1, tau_m=0.0, mode="parallel")
+    assert none.stats["worlds"] == 1 and none.stats["retried_clips"] == []
+
+
+def test_retry_modes_and_placements():
+    from morph_warp.errors import InputError
+    from morph_warp.pipeline.retry import placements
+
+    assert placements(2, "parallel", 0.5) == 3 and placements(2, "sequential", 0.5) == 1
+    assert placements(2, "parallel", 0.0) == 1 and placements(0, "parallel", 0.5) == 1
+    with pytest.raises(InputError, match="--retry-mode"):
+        placements(1, "sideways", 0.5)
+
+
+def test_refine_runs_parallel_tries_and_refuses_an_unknown_mode(tmp_path, capsys, tiny_checkpoint):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["refine", SAMPLE, str(tmp_path / "out.npz"), "--checkpoint", str(tiny_checkpoint), "--retries", "2",
+                     "--retry-mode", "parallel", "--json", str(tmp_path / "r.json")])
+    assert code == 0
+    assert "accepted 0 more (try 1: 0 of 1, try 2: 0 of 1)" in out.getvalue()
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["settings"]["retry_mode"] == "parallel" and report["simulation"]["retry_mode"] == "parallel"
+    assert report["simulation"]["worlds"] == 3 and len(report["simulation"]["placement_verdicts"][0]) == 3
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stop:  # argparse's choices: its usage and one error line
+        main(["refine", SAMPLE, str(tmp_path / "bad.npz"), "--retry-mode", "sideways"])
+    err = capsys.readouterr().err.strip()
+    assert stop.value.code == 2 and "--retry-mode" in err.splitlines()[-1]
+    assert not (tmp_path / "bad.npz").exists()

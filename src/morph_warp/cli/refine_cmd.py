@@ -20,7 +20,8 @@ selection: a clip whose refined motion stays within --tau (MPJPE, metres) of the
 refined motion, else the input (IFR = share kept as input). A rejected clip is refined again up to
 --retries times, each time turned about the vertical and shifted along the floor (the same task for the
 physics with other rounding: which borderline clips pass is partly rounding); the first accepted try is
-kept, moved back into the input's place, and its source records the move. OUT (.npz) holds, per
+kept, moved back into the input's place, and its source records the move (--retry-mode parallel simulates the
+tries beside the first pass instead of after it). OUT (.npz) holds, per
 clip, the input, the refined joints, body transforms, local rotations, root translation, the MPJPE, the verdict and
 the metrics before and after (schema: morph_warp.motion.formats.refined); it is written last and
 atomically. Prints a before/after metrics table.
@@ -52,7 +53,7 @@ STAGES = {"prepare": "preparing", "simulate": "simulating", "select": "selecting
 def add_parser(sub) -> None:
     from morph_warp.cli.common import add_input_arguments
     from morph_warp.pipeline.refine import BATCH_DEFAULT_TEXT
-    from morph_warp.pipeline.retry import DEFAULT_RETRIES
+    from morph_warp.pipeline.retry import DEFAULT_RETRIES, DEFAULT_RETRY_MODE, RETRY_MODES
 
     p = sub.add_parser("refine", help=HELP, description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", metavar="IN", help="motion files or directories (any supported format)")
@@ -74,6 +75,12 @@ def add_parser(sub) -> None:
                         "vertical and shifted along the floor (the same task for the physics, other rounding), and "
                         "keep the first try accepted, moved back into place; 0: one pass only "
                         f"(default: {DEFAULT_RETRIES})")
+    p.add_argument("--retry-mode", choices=RETRY_MODES, default=DEFAULT_RETRY_MODE,
+                   help="how the --retries tries run: 'sequential' refines the rejected clips again after the first "
+                        "pass; 'parallel' simulates every clip's tries beside it in the same batches (1 + N worlds a "
+                        "clip, each try's placement drawn for every clip; the first accepted in try order is kept), "
+                        "faster where many clips are rejected and every placement fits one --batch, slower where "
+                        f"few are (default: {DEFAULT_RETRY_MODE})")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of torch, the simulator's random stream and the retries' moves (default: 0)")
     p.add_argument("--json", metavar="REPORT", default=None, help="also write per-clip verdicts, metrics and timings as JSON")
@@ -111,7 +118,7 @@ def add_parser(sub) -> None:
 
 def _check_arguments(args) -> None:
     from morph_warp.errors import InputError
-    from morph_warp.pipeline.retry import check_retries
+    from morph_warp.pipeline.retry import check_retries, check_retry_mode
 
     if Path(args.out).suffix.lower() != ".npz":
         raise InputError(args.out, "OUT must be a .npz file")
@@ -124,6 +131,7 @@ def _check_arguments(args) -> None:
     if args.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {args.seed}")
     check_retries(args.retries)
+    check_retry_mode(args.retry_mode)
     if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds >= 0):
         raise InputError("--chunk-seconds", f"must be a number >= 0 (0: no chunking), got {args.chunk_seconds}")
     if not (math.isfinite(args.chunk_overlap_seconds) and args.chunk_overlap_seconds >= 0):
@@ -201,7 +209,7 @@ def run(args) -> int:
     from morph_warp.pipeline import chunks, shards
     from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs
     from morph_warp.pipeline.refine_outputs import write_outputs
-    from morph_warp.pipeline.retry import refine_with_retries
+    from morph_warp.pipeline.retry import placements, refine_with_retries
     from morph_warp.pipeline.train import check_device
 
     if args.batch is None:
@@ -223,8 +231,9 @@ def run(args) -> int:
     if shard is not None:
         indices = shards.shard_indices(len(motions), *shard, args.batch)
         meta_extra = {shards.SHARD_KEY: shards.shard_record(*shard, len(motions), indices, shards.inputs_digest(motions))}
-        # the unsharded run's env size: min(batch, clips and chunks of every clip)
-        world_count = min(args.batch, chunks.unit_count(motions, hz, chunk_s, args.chunk_overlap_seconds))
+        # the unsharded run's env size: min(batch, clips and chunks of every clip, in every placement)
+        world_count = min(args.batch, chunks.unit_count(motions, hz, chunk_s, args.chunk_overlap_seconds)
+                          * placements(args.retries, args.retry_mode, args.tau))
         motions = [motions[k] for k in indices]
         for name in ("out", "json", "rerun", "usd", "bvh", "humanml3d"):
             if getattr(args, name) is not None:
@@ -234,7 +243,7 @@ def run(args) -> int:
             from morph_warp.pipeline.refine import run_settings
 
             meta = {**run_settings(policy, args.device, args.batch, args.seed, args.tau, world_count, chunk_s,
-                                   args.chunk_overlap_seconds), "retries": args.retries, "ifr": None, "up_axis": up_axis,
+                                   args.chunk_overlap_seconds), "retries": args.retries, "retry_mode": args.retry_mode, "ifr": None, "up_axis": up_axis,
                     "morph_warp_version": __version__, **meta_extra}
             print(f"shard {shard[0]}/{shard[1]} holds no clips; wrote {shards.write_empty_shard(args.out, meta, up_axis)}")
             return 0
@@ -260,7 +269,7 @@ def run(args) -> int:
                                      batch=args.batch, tau_m=args.tau, record=args.rerun is not None, progress=progress,
                                      world_count=world_count, chunk_s=chunk_s, chunk_overlap_s=args.chunk_overlap_seconds,
                                      warn=lambda line: tqdm.write(line, file=sys.stderr), workers=args.workers,
-                                     on_retry=on_retry)
+                                     on_retry=on_retry, mode=args.retry_mode)
     finally:
         for bar in bars.values():
             bar.close()

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from morph_warp.errors import InputError
-from morph_warp.pipeline.retry import DEFAULT_RETRIES
+from morph_warp.pipeline.retry import DEFAULT_RETRIES, DEFAULT_RETRY_MODE, check_retry_mode
 from morph_warp.generator.finetune import FinetuneConfig
 
 LOOP_JSON = "loop.json"
@@ -104,6 +104,8 @@ class LoopConfig:
     """imitation selection threshold: MPJPE between input and refined motion, metres"""
     retries: int = DEFAULT_RETRIES
     """refine each rejected clip up to this many more times, moved along the floor, keeping the first try accepted (as morph-warp refine --retries)"""
+    retry_mode: str = DEFAULT_RETRY_MODE
+    """how the tries run, as morph-warp refine --retry-mode: sequential (after the first pass) or parallel (beside it, in its batches)"""
     control: bool = False
     """built-in generator only: each round also fine-tunes a copy of its input generator on the same samples unrefined (self-training without the refiner) and measures it on the held-out prompts with the same refiner (round_k/generator_control.pt, heldout_control.npz/.json; the row's heldout_control), which tells what the refinement adds to fine-tuning on one's own samples"""
     batch: int | None = None
@@ -143,6 +145,7 @@ def check(cfg: LoopConfig) -> None:
         raise InputError("--tau", f"must be a number >= 0, got {cfg.tau}")
     if cfg.control and cfg.generator_cmd is not None:
         raise InputError("--control", "needs the built-in generator (an external one is fine-tuned by its own command)")
+    check_retry_mode(cfg.retry_mode)
     if cfg.finetune_set not in FINETUNE_SETS:
         raise InputError("--finetune-set", f"expected {' or '.join(FINETUNE_SETS)}, got {cfg.finetune_set!r}")
     if cfg.refiner_iterations is None and cfg.refiner_minutes is None:
@@ -318,7 +321,7 @@ def _refine(cfg: LoopConfig, policy, motions, log, what: str):
 
     try:
         result = refine_with_retries(motions, policy, retries=cfg.retries, seed=cfg.seed, device=cfg.device,
-                                     batch=cfg.batch, tau_m=cfg.tau, progress=progress)
+                                     batch=cfg.batch, tau_m=cfg.tau, progress=progress, mode=cfg.retry_mode)
     finally:
         bar.close()
     s = result.summary()

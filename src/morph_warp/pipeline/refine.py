@@ -545,7 +545,7 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
 def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
                    record: bool = False, progress=None, world_count: int | None = None,
                    chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S,
-                   warn=None, workers: int | None = None, prebuild_worlds: bool = False) -> RefineResult:
+                   warn=None, workers: int | None = None, prebuild_worlds: bool = False, extra_moves=None) -> RefineResult:
     """Refine clips with a policy (the module docstring describes the steps).
 
     Args:
@@ -577,6 +577,12 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             only waits for the workers then. ``timings["worlds_wait_s"]`` is the wait for them after the prepare,
             ``stats["prebuilt_worlds"]`` their count (0: not prebuilt). A failed prebuild is dropped and the env
             built as usual.
+        extra_moves: optional list (one per clip) of K ``pipeline.retry.FloorMove``: every clip is also simulated
+            in K moved placements, in the same batches as the clips themselves (the prepared reference moved,
+            ``retry.moved_reference_arrays``), and the first accepted placement is kept, moved back
+            (``retry.select_first_accepted``); ``pipeline.retry``'s parallel tries. ``stats`` then also has
+            ``placement_verdicts`` (per clip, per placement: (accepted, MPJPE mm), None where not selected) and
+            ``simulated_motion_s`` (every placement's simulated seconds).
 
     Returns:
         A :class:`RefineResult`.
@@ -618,8 +624,13 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         prepared, parts = ([d[i] for d in done] for i in range(2))
         # needed only for selection: with worker processes they compute while this process simulates
         pending_before = pool.submit(input_metrics, [(m, metrics_on) for m in motions])
+        names = [p.name for p in prepared]
+        if extra_moves is not None:
+            from morph_warp.pipeline import retry
+
+            parts, names = retry.placed_parts(parts, names, extra_moves)
         try:
-            reference = join_clips(parts, [p.name for p in prepared], control_hz)
+            reference = join_clips(parts, names, control_hz)
         except ValueError as err:
             raise InputError(None, str(err)) from None
         units = chunks.plan_units(reference.clip_length, chunk, overlap)
@@ -644,19 +655,32 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         t2 = time.perf_counter()
         before = pending_before.result()
         t2b = time.perf_counter()
-        clips = pool.map(
-            select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
-            lambda: report("select", 1))
+        if extra_moves is None:
+            clips = pool.map(
+                select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
+                lambda: report("select", 1))
+        else:
+            n = len(motions)
+            placed = [simulated[i::n] for i in range(n)]  # clip i's placements: i, n + i, 2 n + i, ...
+            simulated_s = float(sum(s.body_q.shape[0] for s in simulated)) / control_hz
+            chosen = pool.map(
+                retry.select_first_accepted,
+                [(m, pre, sims, moves, control_hz, tau_m, mb, metrics_on)
+                 for m, pre, sims, moves, mb in zip(motions, prepared, placed, extra_moves, before)],
+                lambda: report("select", 1))
+            clips, simulated, verdicts = ([c[i] for c in chosen] for i in range(3))
     t3 = time.perf_counter()
     timings = {"prepare_s": t1 - t0, "worlds_wait_s": t1b - t1, "env_build_s": sim_info["env_build_s"],
                "simulate_s": sim_info["simulate_s"],
                "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0}
-    chunked = len({u.clip for u in units if u.length < reference.clip_length[u.clip]})
+    chunked = len({u.clip % len(motions) for u in units if u.length < reference.clip_length[u.clip]})  # placements: one clip
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
              "prebuilt_worlds": prebuilt_count,
              "overflow_world_steps": overflow,
              "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries,
              "simulate_parts": dict(sim_info.get("simulate_parts", {}))}
+    if extra_moves is not None:
+        stats.update(placement_verdicts=verdicts, simulated_motion_s=simulated_s)
     return RefineResult(clips=clips, inputs=motions, simulated=simulated, tau_m=float(tau_m), control_hz=control_hz,
                         timings=timings, stats=stats,
                         settings=run_settings(policy, device, batch, seed, tau_m, worlds, chunk_s, chunk_overlap_s))

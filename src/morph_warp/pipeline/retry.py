@@ -21,6 +21,12 @@ from morph_warp.motion import quat
 
 # tries of a rejected clip when the caller gives none (``morph-warp refine --retries``)
 DEFAULT_RETRIES = 1
+# how the tries run (``morph-warp refine --retry-mode``): "sequential" refines the rejected clips again after the first
+# pass; "parallel" simulates every clip's tries beside it, in its batches. Parallel pays where many clips are rejected
+# and every placement fits one batch, and costs where few are (benchmarks/RESULTS.md: the shared clips on CPU 78 -> 60 s,
+# the clean walks 41 -> 55 s), so it is not the default
+RETRY_MODES = ("sequential", "parallel")
+DEFAULT_RETRY_MODE = "sequential"
 # a try's shift along each floor axis is drawn from [-SHIFT_M, SHIFT_M] metres (as acceptance_spread's default)
 SHIFT_M = 1.0
 
@@ -85,6 +91,54 @@ class FloorMove:
         return out
 
 
+def moved_reference_arrays(parts: dict, move: FloorMove) -> dict:
+    """``sim.reference.prepare_clip`` arrays of a clip, moved rigidly by ``move`` (float32, as refine keeps them):
+    body origins and the root's position as points; body orientations and the root's as orientations; world linear
+    and angular velocities turned; hinge angles and rates as they are (the move does not change the pose)."""
+    turn = move._turn(1.0)
+    q, qd = np.array(parts["joint_q"], np.float64), np.array(parts["joint_qd"], np.float64)
+    q[:, :3], q[:, 3:7] = move.points(q[:, :3]), move.orientations(q[:, 3:7])
+    qd[:, :3], qd[:, 3:6] = quat.rotate(turn, qd[:, :3]), quat.rotate(turn, qd[:, 3:6])
+    out = {"body_pos": move.points(parts["body_pos"]), "body_rot": move.orientations(parts["body_rot"]),
+           "body_vel": quat.rotate(turn, np.asarray(parts["body_vel"], np.float64)),
+           "body_angvel": quat.rotate(turn, np.asarray(parts["body_angvel"], np.float64)),
+           "joint_q": q, "joint_qd": qd}
+    return {k: np.asarray(v, np.float32) for k, v in out.items()}
+
+
+def placed_parts(parts: list, names: list, extra_moves: list) -> tuple[list, list]:
+    """Reference arrays and names of every clip and then of its moved placements, placement by placement: clip i's
+    placement a (1..K) is entry a n + i (n clips; ``extra_moves[i][a - 1]`` its move, K the same for every clip)."""
+    k = {len(m) for m in extra_moves}
+    if len(extra_moves) != len(parts) or len(k) != 1:
+        raise ValueError("extra_moves must hold the same number of moves for every clip")
+    k = k.pop()
+    moved = [moved_reference_arrays(parts[i], extra_moves[i][a]) for a in range(k) for i in range(len(parts))]
+    return list(parts) + moved, list(names) + [f"{names[i]}#try{a + 1}" for a in range(k) for i in range(len(parts))]
+
+
+def select_first_accepted(motion, preprocessed, sims, moves, control_hz: float, tau_m: float, metrics_before: dict,
+                          metric_device: str = "cpu"):
+    """Imitation selection over a clip's placements (``refine.select_clip`` of each, in order, until one is
+    accepted): ``sims`` its simulations, the first as given, the others moved by ``moves`` (one per further
+    placement). Returns (RefinedClip, SimulatedClip) of the first accepted placement, moved back (or of the first
+    placement when none is), and the verdicts: per placement (accepted, MPJPE mm), None for those not selected."""
+    from morph_warp.pipeline.refine import select_clip
+
+    first = select_clip(motion, preprocessed, sims[0], control_hz, tau_m, metrics_before, metric_device)
+    verdicts = [(first.accepted, first.mpjpe_mm)] + [None] * len(moves)
+    if first.accepted or not tau_m > 0:
+        return first, sims[0], verdicts
+    for attempt, (move, sim) in enumerate(zip(moves, sims[1:]), start=1):
+        # the input as given serves for its rate, name and condition; _moved_back keeps the first's input joints
+        clip = select_clip(motion, move.motion(preprocessed), sim, control_hz, tau_m, metrics_before, metric_device)
+        verdicts[attempt] = (clip.accepted, clip.mpjpe_mm)
+        if clip.accepted:
+            back, sim_back = _moved_back(clip, sim, first, move, attempt)
+            return back, sim_back, verdicts
+    return first, sims[0], verdicts
+
+
 def _moved_back(clip, sim, first, move: FloorMove, attempt: int):
     """(RefinedClip, SimulatedClip) of a try, moved back into the input's place; ``first`` is the clip's first
     RefinedClip, whose input joints, metrics of the input and source it keeps (the metrics are invariant to the
@@ -110,7 +164,8 @@ def _add_timings(total: dict, more: dict) -> dict:
     return {k: total.get(k, 0.0) + more.get(k, 0.0) for k in set(total) | set(more)}
 
 
-def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progress=None, on_retry=None, **refine_kwargs):
+def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progress=None, on_retry=None,
+                        mode: str = DEFAULT_RETRY_MODE, **refine_kwargs):
     """``pipeline.refine.refine_motions`` of ``motions``, then up to ``retries`` more tries of the clips it rejected.
 
     Try ``a`` (1..retries) refines every clip still rejected moved by ``FloorMove.draw`` (one draw per clip and try,
@@ -119,17 +174,26 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     first pass's stages, then ``("retry", count)`` as clips of a try finish simulating; ``on_retry(attempt, clips)``
     is told before each try how many clips it refines.
 
+    ``mode`` (:data:`RETRY_MODES`) "parallel" instead simulates every clip's tries in
+    the first pass's batches, each clip moved by :func:`parallel_moves` (drawn for every clip, so other moves than
+    the sequential tries'), the prepared reference moved rather than the input prepared again, and keeps the first
+    accepted placement in try order: the same selection, for clips that a try accepts, in one pass. ``on_retry`` is
+    not called then, and ``progress`` hears the one pass.
+
     Returns the ``RefineResult`` with the first pass's inputs and order; ``timings`` and ``stats["simulate_parts"]``
     summed over the passes,
-    ``stats["retried_clips"]`` (clips tried per try), ``stats["retry_accepted"]`` (accepted per try),
-    ``stats["simulated_motion_s"]`` (seconds of motion simulated over every pass, which
-    ``RefineResult.simulated_seconds`` then reports), ``settings["retries"]``.
+    ``stats["retried_clips"]`` (clips tried per try: rejected by the tries before), ``stats["retry_accepted"]``
+    (accepted per try), ``stats["retry_mode"]`` (the mode that ran), ``stats["simulated_motion_s"]`` (seconds of
+    motion simulated over every pass or placement, which ``RefineResult.simulated_seconds`` then reports),
+    ``settings["retries"]`` and ``settings["retry_mode"]`` (``mode`` as given).
     """
-    from morph_warp.pipeline.refine import refine_motions
+    from morph_warp.pipeline.refine import DEFAULT_TAU_M, refine_motions
 
     retries = check_retries(retries)
     report = progress or (lambda stage, count: None)
     motions = list(motions)
+    if placements(retries, mode, refine_kwargs.get("tau_m", DEFAULT_TAU_M)) > 1:
+        return _refine_with_parallel_tries(motions, policy, retries, seed, report, refine_kwargs)
     result = refine_motions(motions, policy, seed=seed, progress=report, **refine_kwargs)
     tried, gained = [], []
     simulated_s = result.simulated_seconds()
@@ -155,9 +219,48 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
         result.timings = _add_timings(result.timings, again.timings)
         parts = _add_timings(result.stats.get("simulate_parts") or {}, again.stats.get("simulate_parts") or {})
         result.stats = dict(result.stats, simulate_parts=parts)
-    result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, simulated_motion_s=simulated_s)
-    result.settings = dict(result.settings, retries=int(retries))
+    result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, simulated_motion_s=simulated_s,
+                        retry_mode="sequential")
+    result.settings = dict(result.settings, retries=int(retries), retry_mode=mode)
     return result
+
+
+def parallel_moves(motions, retries: int, seed: int) -> list:
+    """Per clip, the ``retries`` moves of its parallel tries: try a's from a generator seeded with (``seed``, a),
+    drawn for every clip in order (``FloorMove.draw``)."""
+    by_try = []
+    for attempt in range(1, retries + 1):
+        rng = np.random.default_rng([int(seed), attempt])
+        by_try.append([FloorMove.draw(m, rng) for m in motions])
+    return [[moves[i] for moves in by_try] for i in range(len(motions))]
+
+
+def _refine_with_parallel_tries(motions, policy, retries: int, seed: int, report, refine_kwargs):
+    """``refine_with_retries`` with every try simulated beside the first pass (``refine_motions(extra_moves=)``)."""
+    from morph_warp.pipeline.refine import refine_motions
+
+    result = refine_motions(motions, policy, seed=seed, progress=report,
+                            extra_moves=parallel_moves(motions, retries, seed), **refine_kwargs)
+    verdicts = result.stats["placement_verdicts"]
+    tried = [sum(1 for v in verdicts if v[a] is not None) for a in range(1, retries + 1)]
+    gained = [sum(1 for v in verdicts if v[a] is not None and v[a][0]) for a in range(1, retries + 1)]
+    while tried and tried[-1] == 0:  # as the sequential tries, which stop once no clip is left rejected
+        tried.pop(), gained.pop()
+    result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, retry_mode="parallel")
+    result.settings = dict(result.settings, retries=int(retries), retry_mode="parallel")
+    return result
+
+
+def placements(retries: int, mode: str, tau_m: float) -> int:
+    """Placements simulated per clip in the first pass: 1 + ``retries`` when the tries run in parallel, else 1."""
+    return 1 + int(retries) if check_retry_mode(mode) == "parallel" and tau_m > 0 else 1
+
+
+def check_retry_mode(mode: str) -> str:
+    """``mode`` when it is one of :data:`RETRY_MODES`, else InputError for ``--retry-mode``."""
+    if mode not in RETRY_MODES:
+        raise InputError("--retry-mode", f"must be one of {', '.join(RETRY_MODES)}, got {mode!r}")
+    return mode
 
 
 def retry_summary(result) -> str | None:
