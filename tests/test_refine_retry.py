@@ -182,11 +182,19 @@ def test_parallel_tries_keep_the_first_placement_in_order_that_is_accepted(polic
     assert kept.stats["retried_clips"] == [1] * best and kept.stats["retry_accepted"] == [0] * (best - 1) + [1] * (best > 0)
     if best:
         assert out.source["retry"]["attempt"] == best and retry_summary(kept).startswith("retried rejected clips")
+        assert out.source["retry"]["angle_rad"] == FloorMove.for_clip(clip, 0, best, 0).angle  # clip id 0, seed 0
     assert np.allclose(out.refined_joints[0], rejected.clips[0].refined_joints[0], atol=1e-3)  # moved back
     assert np.array_equal(out.input_joints, clip.joints)
     assert kept.simulated_seconds() == pytest.approx(4 * rejected.clips[0].simulated_frames / 30.0, rel=0.05)
     none = refine_with_retries([clip], policy, retries=3, device="cpu", workers=1, tau_m=0.0, mode="parallel")
     assert none.stats["worlds"] == 1 and none.stats["retried_clips"] == []
+
+
+def test_a_clips_move_depends_on_its_id_not_on_the_clips_beside_it():
+    clip = _sample(40)
+    a = FloorMove.for_clip(clip, 3, 1, 7)
+    assert a == FloorMove.for_clip(clip, 3, 1, 7) and a != FloorMove.for_clip(clip, 3, 1, 8)
+    assert a != FloorMove.for_clip(clip, 3, 2, 7) and a != FloorMove.for_clip(clip, 4, 1, 7)
 
 
 def test_retry_modes_and_placements():

@@ -31,7 +31,9 @@ WORLD_SIZE) refines only shard I: the global clip list (every clip of IN, in ord
 blocks of --batch clips and block b goes to shard b mod N. Shard I writes OUT.shard-I-of-N.npz (and
 --json/--rerun/--usd files renamed the same way, --bvh/--humanml3d into DIR/shard-I-of-N); a
 crashed shard is rerun alone. Then morph-warp refine-merge OUT.shard-*-of-N.npz OUT.npz writes the
-same file an unsharded run with the same --batch would (module morph_warp.pipeline.shards).
+same file an unsharded run with the same --batch would (module morph_warp.pipeline.shards), up to the
+--retries tries: a try moves a clip as the unsharded run does but simulates it in the shard's own batch, so a
+borderline try can be decided otherwise (rounding).
 
 Long clips: a clip longer than --chunk-seconds is simulated in chunks of that length overlapping by
 --chunk-overlap-seconds, each in a world of its own (in parallel) from the reference state at its
@@ -227,7 +229,7 @@ def run(args) -> int:
     chunk_s = args.chunk_seconds or None
     hz = float(policy.env_config.control_hz)
     chunks.chunk_frames(chunk_s, args.chunk_overlap_seconds, hz)  # bad chunk settings: exit 2 before any work
-    world_count, meta_extra = None, None
+    world_count, meta_extra, clip_ids = None, None, None
     if shard is not None:
         indices = shards.shard_indices(len(motions), *shard, args.batch)
         meta_extra = {shards.SHARD_KEY: shards.shard_record(*shard, len(motions), indices, shards.inputs_digest(motions))}
@@ -235,6 +237,7 @@ def run(args) -> int:
         world_count = min(args.batch, chunks.unit_count(motions, hz, chunk_s, args.chunk_overlap_seconds)
                           * placements(args.retries, args.retry_mode, args.tau))
         motions = [motions[k] for k in indices]
+        clip_ids = indices  # the retries' moves are drawn per clip of the whole input: the unsharded run's
         for name in ("out", "json", "rerun", "usd", "bvh", "humanml3d"):
             if getattr(args, name) is not None:
                 setattr(args, name, str(shards.shard_path(getattr(args, name), *shard, directory=name in ("bvh", "humanml3d"))))
@@ -269,7 +272,7 @@ def run(args) -> int:
                                      batch=args.batch, tau_m=args.tau, record=args.rerun is not None, progress=progress,
                                      world_count=world_count, chunk_s=chunk_s, chunk_overlap_s=args.chunk_overlap_seconds,
                                      warn=lambda line: tqdm.write(line, file=sys.stderr), workers=args.workers,
-                                     on_retry=on_retry, mode=args.retry_mode)
+                                     on_retry=on_retry, mode=args.retry_mode, clip_ids=clip_ids)
     finally:
         for bar in bars.values():
             bar.close()

@@ -336,6 +336,8 @@ def _part(result, start: int, stop: int):
     import dataclasses
 
     stats = {k: v for k, v in result.stats.items() if k != "simulated_motion_s"}
+    if "placement_verdicts" in stats:  # per clip (parallel tries)
+        stats["placement_verdicts"] = stats["placement_verdicts"][start:stop]
     return dataclasses.replace(result, clips=result.clips[start:stop], inputs=result.inputs[start:stop],
                                simulated=result.simulated[start:stop], stats=stats)
 

@@ -561,7 +561,7 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             simulation, or in this process before selection), "simulate" (simulation finished; with chunks, in
             proportion of the chunks done) or "select" (refined motion resampled, MPJPE, selection, metrics).
         world_count: worlds of the simulation env (see :func:`simulate`; default min(batch, clips
-            and chunks)); a shard passes the unsharded run's.
+            and chunks, in every placement of ``extra_moves``)); a shard passes the unsharded run's.
         chunk_s: clips longer than this (seconds) are simulated in chunks of this length
             (``pipeline.chunks``); None or 0: never.
         chunk_overlap_s: overlap of consecutive chunks, seconds (at most half a chunk).
@@ -615,7 +615,8 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch), motion_s=motion_s)
     except ValueError as err:
         raise InputError("--workers", str(err)) from None
-    prebuilt_n = _prebuild_world_count(len(motions), int(batch), world_count) if prebuild_worlds else None
+    placed_count = len(motions) * (1 + (len(extra_moves[0]) if extra_moves else 0))  # clips in every placement
+    prebuilt_n = _prebuild_world_count(placed_count, int(batch), world_count) if prebuild_worlds else None
     with clip_workers.ClipPool(procs) as pool, concurrent.futures.ThreadPoolExecutor(1) as builder:
         t0 = time.perf_counter()
         pending_worlds = None if prebuilt_n is None else builder.submit(simulation_humanoid_worlds, policy, device, prebuilt_n)

@@ -8,6 +8,11 @@ heading frame, preprocessing commutes with the move), yet it passes or fails wit
 :class:`FloorMove` drawn from the seed, and keeps the first try accepted, moved back exactly into the input's place.
 Clips that no try completes keep their first verdict (their input is selected). Every kept result is a real
 simulation of the clip; only the rounding that decided it differs.
+
+The tries run after the first pass (``mode="sequential"``, the default: a pass per try over the clips still
+rejected) or beside it (``mode="parallel"``: every clip's placements in the first pass's batches,
+``refine_motions(extra_moves=)``, the first accepted kept in try order), with the same moves
+(:meth:`FloorMove.for_clip`).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ DEFAULT_RETRIES = 1
 # how the tries run (``morph-warp refine --retry-mode``): "sequential" refines the rejected clips again after the first
 # pass; "parallel" simulates every clip's tries beside it, in its batches. Parallel pays where many clips are rejected
 # and every placement fits one batch, and costs where few are (benchmarks/RESULTS.md: the shared clips on CPU 78 -> 60 s,
-# the clean walks 41 -> 55 s), so it is not the default
+# the clean walks 39.6 -> 46.8 s), so it is not the default
 RETRY_MODES = ("sequential", "parallel")
 DEFAULT_RETRY_MODE = "sequential"
 # a try's shift along each floor axis is drawn from [-SHIFT_M, SHIFT_M] metres (as acceptance_spread's default)
@@ -53,6 +58,13 @@ class FloorMove:
         [-shift_m, shift_m] on each floor axis."""
         angle = rng.uniform(-np.pi, np.pi)
         return FloorMove.about_start(motion, angle, rng.uniform(-shift_m, shift_m, 2))
+
+    @staticmethod
+    def for_clip(motion, seed: int, attempt: int, clip_id: int) -> "FloorMove":
+        """Try ``attempt``'s move of the clip ``clip_id`` (its index in the whole input, which a shard keeps):
+        :meth:`draw` from a generator seeded with (``seed``, ``attempt``, ``clip_id``), so that a clip's move does not
+        depend on which other clips are refined or rejected with it."""
+        return FloorMove.draw(motion, np.random.default_rng([int(seed), int(attempt), int(clip_id)]))
 
     def _turn(self, sign: float) -> np.ndarray:
         return quat.from_axis_angle(np.array([0.0, 0.0, sign * self.angle]))
@@ -165,19 +177,20 @@ def _add_timings(total: dict, more: dict) -> dict:
 
 
 def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progress=None, on_retry=None,
-                        mode: str = DEFAULT_RETRY_MODE, **refine_kwargs):
+                        mode: str = DEFAULT_RETRY_MODE, clip_ids=None, **refine_kwargs):
     """``pipeline.refine.refine_motions`` of ``motions``, then up to ``retries`` more tries of the clips it rejected.
 
-    Try ``a`` (1..retries) refines every clip still rejected moved by ``FloorMove.draw`` (one draw per clip and try,
-    from a generator seeded with (``seed``, a)), with the same settings; an accepted try replaces the clip's
+    Try ``a`` (1..retries) refines every clip still rejected moved by ``FloorMove.for_clip`` (one draw per clip and
+    try, seeded with (``seed``, a, the clip's id: ``clip_ids[i]``, default i; a shard passes the clips' indices in the
+    whole input, so their moves are the unsharded run's)), with the same settings; an accepted try replaces the clip's
     result, moved back. With ``tau_m`` 0 no clip is accepted and no try runs. ``progress(stage, count)`` hears the
     first pass's stages, then ``("retry", count)`` as clips of a try finish simulating; ``on_retry(attempt, clips)``
     is told before each try how many clips it refines.
 
     ``mode`` (:data:`RETRY_MODES`) "parallel" instead simulates every clip's tries in
-    the first pass's batches, each clip moved by :func:`parallel_moves` (drawn for every clip, so other moves than
-    the sequential tries'), the prepared reference moved rather than the input prepared again, and keeps the first
-    accepted placement in try order: the same selection, for clips that a try accepts, in one pass. ``on_retry`` is
+    the first pass's batches, with the same moves, the prepared reference moved rather than the input prepared
+    again, and keeps the first accepted placement in try order: the same selection in one pass (up to the rounding
+    that other batches and the moved reference bring). ``on_retry`` is
     not called then, and ``progress`` hears the one pass.
 
     Returns the ``RefineResult`` with the first pass's inputs and order; ``timings`` and ``stats["simulate_parts"]``
@@ -192,8 +205,11 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     retries = check_retries(retries)
     report = progress or (lambda stage, count: None)
     motions = list(motions)
+    ids = list(range(len(motions))) if clip_ids is None else [int(k) for k in clip_ids]
+    if len(ids) != len(motions):
+        raise ValueError(f"clip_ids has {len(ids)} entries for {len(motions)} clips")
     if placements(retries, mode, refine_kwargs.get("tau_m", DEFAULT_TAU_M)) > 1:
-        return _refine_with_parallel_tries(motions, policy, retries, seed, report, refine_kwargs)
+        return _refine_with_parallel_tries(motions, policy, retries, seed, ids, report, refine_kwargs)
     result = refine_motions(motions, policy, seed=seed, progress=report, **refine_kwargs)
     tried, gained = [], []
     simulated_s = result.simulated_seconds()
@@ -201,8 +217,7 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
         rejected = [i for i, c in enumerate(result.clips) if not c.accepted]
         if not rejected or not result.tau_m > 0:
             break
-        rng = np.random.default_rng([int(seed), attempt])
-        moves = [FloorMove.draw(motions[i], rng) for i in rejected]
+        moves = [FloorMove.for_clip(motions[i], seed, attempt, ids[i]) for i in rejected]
         if on_retry is not None:
             on_retry(attempt, len(rejected))
         again = refine_motions([m.motion(motions[i]) for m, i in zip(moves, rejected)], policy, seed=seed,
@@ -225,22 +240,12 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     return result
 
 
-def parallel_moves(motions, retries: int, seed: int) -> list:
-    """Per clip, the ``retries`` moves of its parallel tries: try a's from a generator seeded with (``seed``, a),
-    drawn for every clip in order (``FloorMove.draw``)."""
-    by_try = []
-    for attempt in range(1, retries + 1):
-        rng = np.random.default_rng([int(seed), attempt])
-        by_try.append([FloorMove.draw(m, rng) for m in motions])
-    return [[moves[i] for moves in by_try] for i in range(len(motions))]
-
-
-def _refine_with_parallel_tries(motions, policy, retries: int, seed: int, report, refine_kwargs):
+def _refine_with_parallel_tries(motions, policy, retries: int, seed: int, ids, report, refine_kwargs):
     """``refine_with_retries`` with every try simulated beside the first pass (``refine_motions(extra_moves=)``)."""
     from morph_warp.pipeline.refine import refine_motions
 
-    result = refine_motions(motions, policy, seed=seed, progress=report,
-                            extra_moves=parallel_moves(motions, retries, seed), **refine_kwargs)
+    moves = [[FloorMove.for_clip(m, seed, a, k) for a in range(1, retries + 1)] for m, k in zip(motions, ids)]
+    result = refine_motions(motions, policy, seed=seed, progress=report, extra_moves=moves, **refine_kwargs)
     verdicts = result.stats["placement_verdicts"]
     tried = [sum(1 for v in verdicts if v[a] is not None) for a in range(1, retries + 1)]
     gained = [sum(1 for v in verdicts if v[a] is not None and v[a][0]) for a in range(1, retries + 1)]

@@ -10,7 +10,10 @@ directories sorted). It is cut into blocks of B = ``--batch`` clips, exactly the
 unsharded run simulates; block b (clips bB .. bB+B-1) belongs to shard b mod n. Each shard
 simulates the same worlds with the same env size (``min(B, total clips)``) as the unsharded run,
 so on the CPU the merged file has the same arrays as an unsharded run with the same inputs,
-checkpoint, ``--batch``, ``--seed`` and device (``tests/test_refine_shards.py``). With fewer than
+checkpoint, ``--batch``, ``--seed`` and device (``tests/test_refine_shards.py``), up to the ``--retries``
+tries (``pipeline.retry``): those of a shard move each clip as the unsharded run does (drawn per global clip index)
+but run in batches of the shard's own rejected clips (sequential) or placements (parallel), so a borderline try
+can be decided otherwise by rounding; the first pass is the unsharded run's. With fewer than
 n*B clips some shards hold no clips; they still write a (clip-less) shard file so the merge can
 check that every shard ran.
 
