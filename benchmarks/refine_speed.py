@@ -75,7 +75,7 @@ def main(argv=None) -> int:
 
     from morph_warp.motion.procedural.dataset import SetConfig, generate_set
     from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline.refine import read_inputs, refine_motions
+    from morph_warp.pipeline.refine import DEFAULT_TAU_M, read_inputs, refine_motions
     from morph_warp.pipeline.retry import DEFAULT_RETRIES, DEFAULT_RETRY_MODE, placements, refine_with_retries, retry_summary
 
     retries = DEFAULT_RETRIES if args.retries is None else args.retries
@@ -92,8 +92,8 @@ def main(argv=None) -> int:
     # warm-up on 8 clips in an env of the timed call's world count, so that kernel loads and any compile that a world
     # count could still bring (sim.humanoid.SHARED_COLLISION_FIELDS: before them, one per new count) are not timed
     chunked = args.chunk_seconds < args.seconds
-    for m in sorted({placements(retries, m, 0.5) for m in modes}):
-        warm_worlds = args.batch if chunked else min(args.batch, m * len(motions))
+    for per_clip in sorted({placements(retries, each, DEFAULT_TAU_M) for each in modes}):
+        warm_worlds = args.batch if chunked else min(args.batch, per_clip * len(motions))
         refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)
     calls = {}
     labels = {False: "worlds built in the env", True: "prebuilt during prepare"}

@@ -32,8 +32,8 @@ blocks of --batch clips and block b goes to shard b mod N. Shard I writes OUT.sh
 --json/--rerun/--usd files renamed the same way, --bvh/--humanml3d into DIR/shard-I-of-N); a
 crashed shard is rerun alone. Then morph-warp refine-merge OUT.shard-*-of-N.npz OUT.npz writes the
 same file an unsharded run with the same --batch would (module morph_warp.pipeline.shards), up to the
---retries tries: a try moves a clip as the unsharded run does but simulates it in the shard's own batch, so a
-borderline try can be decided otherwise (rounding).
+--retries tries: a try moves a clip as the unsharded run does but simulates it in the shard's own batch (with
+--retry-mode parallel the first placements too), so a borderline clip can be decided otherwise (rounding).
 
 Long clips: a clip longer than --chunk-seconds is simulated in chunks of that length overlapping by
 --chunk-overlap-seconds, each in a world of its own (in parallel) from the reference state at its
@@ -80,7 +80,7 @@ def add_parser(sub) -> None:
     p.add_argument("--retry-mode", choices=RETRY_MODES, default=DEFAULT_RETRY_MODE,
                    help="how the --retries tries run: 'sequential' refines the rejected clips again after the first "
                         "pass; 'parallel' simulates every clip's tries beside it in the same batches (1 + N worlds a "
-                        "clip, each try's placement drawn for every clip; the first accepted in try order is kept), "
+                        "clip, the same moves; the first accepted in try order is kept), "
                         "faster where many clips are rejected and every placement fits one --batch, slower where "
                         f"few are (default: {DEFAULT_RETRY_MODE})")
     p.add_argument("--seed", type=int, default=0,
@@ -120,7 +120,7 @@ def add_parser(sub) -> None:
 
 def _check_arguments(args) -> None:
     from morph_warp.errors import InputError
-    from morph_warp.pipeline.retry import check_retries, check_retry_mode
+    from morph_warp.pipeline.retry import check_retries
 
     if Path(args.out).suffix.lower() != ".npz":
         raise InputError(args.out, "OUT must be a .npz file")
@@ -132,8 +132,7 @@ def _check_arguments(args) -> None:
         raise InputError("--batch", f"must be >= 1, got {args.batch}")
     if args.seed < 0:
         raise InputError("--seed", f"must be >= 0, got {args.seed}")
-    check_retries(args.retries)
-    check_retry_mode(args.retry_mode)
+    check_retries(args.retries)  # --retry-mode: argparse's choices
     if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds >= 0):
         raise InputError("--chunk-seconds", f"must be a number >= 0 (0: no chunking), got {args.chunk_seconds}")
     if not (math.isfinite(args.chunk_overlap_seconds) and args.chunk_overlap_seconds >= 0):
@@ -211,7 +210,7 @@ def run(args) -> int:
     from morph_warp.pipeline import chunks, shards
     from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs
     from morph_warp.pipeline.refine_outputs import write_outputs
-    from morph_warp.pipeline.retry import placements, refine_with_retries
+    from morph_warp.pipeline.retry import placements, refine_with_retries, retry_settings
     from morph_warp.pipeline.train import check_device
 
     if args.batch is None:
@@ -246,7 +245,7 @@ def run(args) -> int:
             from morph_warp.pipeline.refine import run_settings
 
             meta = {**run_settings(policy, args.device, args.batch, args.seed, args.tau, world_count, chunk_s,
-                                   args.chunk_overlap_seconds), "retries": args.retries, "retry_mode": args.retry_mode, "ifr": None, "up_axis": up_axis,
+                                   args.chunk_overlap_seconds), **retry_settings(args.retries, args.retry_mode), "ifr": None, "up_axis": up_axis,
                     "morph_warp_version": __version__, **meta_extra}
             print(f"shard {shard[0]}/{shard[1]} holds no clips; wrote {shards.write_empty_shard(args.out, meta, up_axis)}")
             return 0

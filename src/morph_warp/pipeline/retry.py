@@ -72,13 +72,17 @@ class FloorMove:
     def _centre(self) -> np.ndarray:
         return np.array([self.pivot[0], self.pivot[1], 0.0])
 
+    def vectors(self, v: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """Free vectors (..., 3), e.g. velocities, turned with the move (or back), float64: no pivot, no shift."""
+        return quat.rotate(self._turn(-1.0 if inverse else 1.0), np.asarray(v, np.float64))
+
     def points(self, x: np.ndarray, inverse: bool = False) -> np.ndarray:
         """Points (..., 3) moved (or, ``inverse``, moved back), float64."""
         x = np.asarray(x, np.float64)
         centre, shift = self._centre(), np.array([self.shift[0], self.shift[1], 0.0])
         if inverse:
-            return centre + quat.rotate(self._turn(-1.0), x - centre - shift)
-        return centre + quat.rotate(self._turn(1.0), x - centre) + shift
+            return centre + self.vectors(x - centre - shift, inverse=True)
+        return centre + self.vectors(x - centre) + shift
 
     def orientations(self, q: np.ndarray, inverse: bool = False) -> np.ndarray:
         """World orientations (..., 4) xyzw turned with the move (or back), float64."""
@@ -107,13 +111,11 @@ def moved_reference_arrays(parts: dict, move: FloorMove) -> dict:
     """``sim.reference.prepare_clip`` arrays of a clip, moved rigidly by ``move`` (float32, as refine keeps them):
     body origins and the root's position as points; body orientations and the root's as orientations; world linear
     and angular velocities turned; hinge angles and rates as they are (the move does not change the pose)."""
-    turn = move._turn(1.0)
     q, qd = np.array(parts["joint_q"], np.float64), np.array(parts["joint_qd"], np.float64)
     q[:, :3], q[:, 3:7] = move.points(q[:, :3]), move.orientations(q[:, 3:7])
-    qd[:, :3], qd[:, 3:6] = quat.rotate(turn, qd[:, :3]), quat.rotate(turn, qd[:, 3:6])
+    qd[:, :3], qd[:, 3:6] = move.vectors(qd[:, :3]), move.vectors(qd[:, 3:6])
     out = {"body_pos": move.points(parts["body_pos"]), "body_rot": move.orientations(parts["body_rot"]),
-           "body_vel": quat.rotate(turn, np.asarray(parts["body_vel"], np.float64)),
-           "body_angvel": quat.rotate(turn, np.asarray(parts["body_angvel"], np.float64)),
+           "body_vel": move.vectors(parts["body_vel"]), "body_angvel": move.vectors(parts["body_angvel"]),
            "joint_q": q, "joint_qd": qd}
     return {k: np.asarray(v, np.float32) for k, v in out.items()}
 
@@ -236,7 +238,7 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
         result.stats = dict(result.stats, simulate_parts=parts)
     result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, simulated_motion_s=simulated_s,
                         retry_mode="sequential")
-    result.settings = dict(result.settings, retries=int(retries), retry_mode=mode)
+    result.settings = dict(result.settings, **retry_settings(retries, mode))
     return result
 
 
@@ -252,8 +254,14 @@ def _refine_with_parallel_tries(motions, policy, retries: int, seed: int, ids, r
     while tried and tried[-1] == 0:  # as the sequential tries, which stop once no clip is left rejected
         tried.pop(), gained.pop()
     result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, retry_mode="parallel")
-    result.settings = dict(result.settings, retries=int(retries), retry_mode="parallel")
+    result.settings = dict(result.settings, **retry_settings(retries, "parallel"))
     return result
+
+
+def retry_settings(retries: int, mode: str) -> dict:
+    """The retry settings a refine output records in its metadata (``RefineResult.settings``; a clip-less shard's
+    too, so that ``refine-merge`` finds them equal)."""
+    return {"retries": int(retries), "retry_mode": mode}
 
 
 def placements(retries: int, mode: str, tau_m: float) -> int:

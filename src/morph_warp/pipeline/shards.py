@@ -12,8 +12,8 @@ simulates the same worlds with the same env size (``min(B, total clips)``) as th
 so on the CPU the merged file has the same arrays as an unsharded run with the same inputs,
 checkpoint, ``--batch``, ``--seed`` and device (``tests/test_refine_shards.py``), up to the ``--retries``
 tries (``pipeline.retry``): those of a shard move each clip as the unsharded run does (drawn per global clip index)
-but run in batches of the shard's own rejected clips (sequential) or placements (parallel), so a borderline try
-can be decided otherwise by rounding; the first pass is the unsharded run's. With fewer than
+but run in batches of the shard's own rejected clips (sequential: the first pass is the unsharded run's) or of its
+own placements (parallel: its first placements too), so a borderline clip can be decided otherwise by rounding. With fewer than
 n*B clips some shards hold no clips; they still write a (clip-less) shard file so the merge can
 check that every shard ran.
 
