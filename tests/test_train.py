@@ -83,6 +83,9 @@ def test_run_writes_checkpoint_history_curves_metrics(first_run):
     metrics = json.loads((d / "metrics.json").read_text())
     assert metrics["iteration"] == 2 and metrics["env_steps"] == 2 * STEPS_PER_ITERATION and not metrics["interrupted"]
     assert metrics["last"]["iteration"] == 2
+    # the set-up before the first iteration is timed apart from the loop (whose clock --minutes reads)
+    assert 0 < metrics["setup_s_this_run"] < first_run["seconds"] and 0 < metrics["wall_s_this_run"] < first_run["seconds"]
+    assert f"set up in {metrics['setup_s_this_run']:.1f} s" in text
     png = (d / "curves.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     names = sorted(p.name for p in d.iterdir())

@@ -77,7 +77,8 @@ class TrainConfig:
     iterations: int | None = None
     """stop when the run has done this many PPO iterations in all (iterations before --resume count)"""
     minutes: float | None = None
-    """stop after this many minutes of training in this invocation (with --iterations: whichever comes first)"""
+    """stop after this many minutes of training in this invocation (with --iterations: whichever comes first); the clock
+    starts at the first iteration, after the clips, the Motion VAE and the env are set up (logged as "set up in S s")"""
     resume: bool = False
     """continue from OUT/checkpoint.pt: its configs are used, and the config flags given now override them"""
     init: str | None = field(default=None, metadata={"metavar": "POLICY.pt"})
@@ -443,6 +444,7 @@ def train(cfg: TrainConfig, log=print) -> dict:
 
 def _train(cfg: TrainConfig, log, ctx) -> dict:
     """:func:`train` after the checks, as rank ``ctx.rank`` of ``ctx.world_size``."""
+    setup_started = time.perf_counter()
     import numpy as np
     import torch
     import warp as wp
@@ -560,6 +562,9 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     evaluator = ClipEvaluator(reference, device=cfg.device, batch=4096, seed=cfg.seed)  # its env is built at first use
     saved_at = start_iteration if checkpoint else None
     started = time.perf_counter()
+    setup_s = started - setup_started
+    log(f"set up in {setup_s:.1f} s (clips, Motion VAE, env, learner)"
+        + (f"; training for {cfg.minutes:g} min from now" if cfg.minutes is not None else ""))
     deadline = None if cfg.minutes is None else started + 60.0 * cfg.minutes
     interrupted = False
     with (open(out / "history.jsonl", "a") if main else contextlib.nullcontext()) as hist_file, _StopRequest() as stop:
@@ -623,6 +628,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
     weights = env.weights.detach().cpu().numpy()
     metrics = {
         "iteration": runner.iteration, "env_steps": runner.env_steps, "wall_s_this_run": wall,
+        "setup_s_this_run": setup_s,
         "iterations_this_run": runner.iteration - start_iteration, "interrupted": interrupted,
         "clips": reference.clip_count, "worlds": env.world_count, "device": cfg.device,
         "last": history[-1] if history else None,
