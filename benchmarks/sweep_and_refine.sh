@@ -50,6 +50,9 @@
 # long run whose policy is refined only at the end; the exported policy and curves are still written; default 1), INIT
 # (the policy the init arms start from: default, the bundled one, or a policy file such as a kept candidate,
 # benchmarks/policies/stiff_418.pt).
+# EVAL_EVERY (the evaluation period of every arm in iterations, instead of 25 rollouts of 32 steps: an evaluation of
+# all clips from frame 0 feeds only the curve and metrics.json, not the training, and takes about 4 s of a timed run's
+# minutes at 16,384 worlds on an H100, so a run against the clock may evaluate less often, e.g. EVAL_EVERY=100).
 # DRY=1 prints each arm's NAME=FLAGS as train_sweep.py gets them (the arm's flags and its checkpoint and evaluation
 # cadence) and exits without generating or training anything.
 # The training set is the shared clips plus PROC_COUNT procedural clips (`morph-warp generate --count PROC_COUNT
@@ -90,7 +93,7 @@ for arm in "${ARMS[@]}"; do
   # the default's 16, or for the init arms their policy's (the bundled and the kept ones: 32)
   steps=16; [[ ${FLAGS[$arm]} == *--init* ]] && steps=32
   [[ ${FLAGS[$arm]} =~ --ppo\.steps-per-env\ ([0-9]+) ]] && steps=${BASH_REMATCH[1]}
-  CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every $(( 20 * 32 / steps )) --eval-every $(( 25 * 32 / steps ))")
+  CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every $(( 20 * 32 / steps )) --eval-every ${EVAL_EVERY:-$(( 25 * 32 / steps ))}")
 done
 if [ "${DRY:-0}" = 1 ]; then printf '%s\n' "${CONFIGS[@]}" | grep -vx -- --config; exit 0; fi
 WORK=${WORK:-$(mktemp -d)}

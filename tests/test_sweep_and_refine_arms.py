@@ -10,11 +10,11 @@ from pathlib import Path
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "sweep_and_refine.sh"
 
 
-def _dry(tmp_path, *arms) -> subprocess.CompletedProcess:
+def _dry(tmp_path, *arms, **settings) -> subprocess.CompletedProcess:
     data = tmp_path / "data"
     for sub in ("mdm_dance", "mdm_text"):
         (data / sub).mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "DRY": "1"}
+    env = {**os.environ, "DRY": "1", **settings}
     return subprocess.run(["bash", str(SCRIPT), str(data), str(tmp_path / "out"), *arms], env=env,
                           capture_output=True, text=True, timeout=60)
 
@@ -35,6 +35,14 @@ def test_arms_pin_their_rollout_and_space_checkpoints_by_it(tmp_path):
     assert flags["init"].endswith("--checkpoint-every 20 --eval-every 25")
     assert "--ppo.steps-per-env 16" in flags["stiff3s16f25"] and flags["stiff3s16f25"].endswith("--eval-every 50")
     assert not (tmp_path / "out").exists()  # nothing generated or written
+
+
+def test_eval_every_sets_every_arms_evaluation_period_only(tmp_path):
+    done = _dry(tmp_path, "base", "kl10", EVAL_EVERY="100")
+    assert done.returncode == 0, done.stderr
+    flags = dict(line.split("=", 1) for line in done.stdout.splitlines())
+    assert flags["base"].split() == ["--checkpoint-every", "40", "--eval-every", "100"]
+    assert flags["kl10"].endswith("--checkpoint-every 20 --eval-every 100")
 
 
 def test_an_unknown_arm_exits_2(tmp_path):
