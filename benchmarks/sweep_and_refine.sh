@@ -13,6 +13,8 @@
 #   base   the defaults (since 2026-12-24 kl10s16f25's settings)
 #   the from-scratch arms below also pin that day's earlier defaults, --ppo.steps-per-env 32 --env.first-frame-share 0,
 #   unless they name them (and body25 the earlier --ppo.desired-kl 0.03), so each is the run benchmarks/RESULTS.md names
+#   bf16   the defaults with --ppo.bf16 (the networks in bfloat16 on CUDA: a faster PPO update; its learning per
+#          iteration against base's)
 #   kl10   --ppo.desired-kl 0.1                 kl30   --ppo.desired-kl 0.3
 #   body25 --env.max-body-error-m 0.25
 #   kl10w4 --ppo.desired-kl 0.1 --motion-weights 4 4 1 (from scratch, the shared clips drawn 4 times as often as the
@@ -69,7 +71,7 @@ printf -v INIT '%q' "$INIT"  # the arms' flags are split like a shell line (trai
 # The from-scratch arms before 2026-12-24 ran the defaults of then, 32-step rollouts and no first-frame starts; they
 # pin those, so each arm stays the run benchmarks/RESULTS.md names. `base` is today's defaults (kl10s16f25's settings).
 OLD="--ppo.steps-per-env 32 --env.first-frame-share 0"
-declare -A FLAGS=([base]="" [kl10]="--ppo.desired-kl 0.1 $OLD" [kl30]="--ppo.desired-kl 0.3 $OLD"
+declare -A FLAGS=([base]="" [bf16]="--ppo.bf16" [kl10]="--ppo.desired-kl 0.1 $OLD" [kl30]="--ppo.desired-kl 0.3 $OLD"
                 [body25]="--ppo.desired-kl 0.03 --env.max-body-error-m 0.25 $OLD"
                 [kl10w4]="--ppo.desired-kl 0.1 --motion-weights 4 4 1 $OLD"
                 [kl10s16]="--ppo.desired-kl 0.1 --ppo.steps-per-env 16 --env.first-frame-share 0"
