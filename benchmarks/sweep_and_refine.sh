@@ -52,6 +52,9 @@
 # long run whose policy is refined only at the end; the exported policy and curves are still written; default 1), INIT
 # (the policy the init arms start from: default, the bundled one, or a policy file such as a kept candidate,
 # benchmarks/policies/stiff_418.pt).
+# WARM (1: before training, compile the kernels in a 2-iteration run of the defaults on the shared clips at WORLDS
+# worlds, so a timed run's first iteration finds them in Warp's kernel cache: 57 s against 3 s at 16,384 worlds on an
+# H100, benchmarks/RESULTS.md; default 0),
 # EVAL_EVERY (the evaluation period of every arm in iterations, instead of 25 rollouts of 32 steps: an evaluation of
 # all clips from frame 0 feeds only the curve and metrics.json, not the training, and takes about 4 s of a timed run's
 # minutes at 16,384 worlds on an H100, so a run against the clock may evaluate less often, e.g. EVAL_EVERY=100).
@@ -97,8 +100,15 @@ for arm in "${ARMS[@]}"; do
   [[ ${FLAGS[$arm]} =~ --ppo\.steps-per-env\ ([0-9]+) ]] && steps=${BASH_REMATCH[1]}
   CONFIGS+=(--config "$arm=${FLAGS[$arm]} --checkpoint-every $(( 20 * 32 / steps )) --eval-every ${EVAL_EVERY:-$(( 25 * 32 / steps ))}")
 done
-if [ "${DRY:-0}" = 1 ]; then printf '%s\n' "${CONFIGS[@]}" | grep -vx -- --config; exit 0; fi
-WORK=${WORK:-$(mktemp -d)}
+[ "${DRY:-0}" = 1 ] && WORK=${WORK:-WORK} || WORK=${WORK:-$(mktemp -d)}  # a dry run creates nothing
+# 2 iterations and 2 evaluations of the shared clips compile every kernel training and its evaluations launch
+WARMUP=(morph-warp train --motions "$DATA/mdm_dance" "$DATA/mdm_text" --out "$WORK/warmup" --device "$DEVICE"
+        --worlds "$WORLDS" --iterations 2 --eval-every 1 --seed 0 --vae.epochs 1 --vae.min-steps 10)
+if [ "${DRY:-0}" = 1 ]; then
+  printf '%s\n' "${CONFIGS[@]}" | grep -vx -- --config
+  [ "${WARM:-0}" = 1 ] && echo "warm-up: ${WARMUP[*]}"
+  exit 0
+fi
 mkdir -p "$OUT" "$WORK"
 HERE=$(cd "$(dirname "$0")" && pwd)
 T0=$(date +%s)
@@ -114,6 +124,10 @@ generate walks --count 8 --labels walk --artifacts none --seed 7 &
 if [ "$HELD" = 1 ]; then generate held --count 200 --artifacts random --clean-share 0.5 --seed 2 & fi
 wait
 stage "clips generated in $WORK"
+if [ "${WARM:-0}" = 1 ]; then
+  "${WARMUP[@]}" > "$WORK/warmup.log" 2>&1 || { echo "error: the warm-up failed, see $WORK/warmup.log" >&2; exit 1; }
+  stage "kernel cache warmed (2 iterations in $WORK/warmup)"
+fi
 
 # the sweep exits non-zero when a run failed; the comparison of the others is still worth keeping
 python3 "$HERE/train_sweep.py" --out "$WORK/runs" --minutes "$MINUTES" --worlds "$WORLDS" --device "$DEVICE" \

@@ -45,6 +45,18 @@ def test_eval_every_sets_every_arms_evaluation_period_only(tmp_path):
     assert flags["kl10"].endswith("--checkpoint-every 20 --eval-every 100")
 
 
+def test_warm_names_a_two_iteration_warm_up_at_the_runs_worlds(tmp_path):
+    done = _dry(tmp_path, "base", WARM="1", WORLDS="16384", WORK=str(tmp_path / "work"))
+    assert done.returncode == 0, done.stderr
+    warm = [line for line in done.stdout.splitlines() if line.startswith("warm-up: ")]
+    assert len(warm) == 1
+    args = warm[0].split()[1:]
+    assert args[:2] == ["morph-warp", "train"] and args[args.index("--worlds") + 1] == "16384"
+    assert args[args.index("--iterations") + 1] == "2" and args[args.index("--out") + 1] == str(tmp_path / "work" / "warmup")
+    assert not (tmp_path / "work").exists() and not (tmp_path / "out").exists()
+    assert "warm-up" not in _dry(tmp_path, "base").stdout  # WARM is off by default
+
+
 def test_an_unknown_arm_exits_2(tmp_path):
     done = _dry(tmp_path, "nope")
     assert done.returncode == 2 and "unknown arm 'nope'" in done.stderr
