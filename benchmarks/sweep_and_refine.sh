@@ -67,7 +67,7 @@ set -euo pipefail
 DATA=$1 OUT=$2; shift 2
 ARMS=("$@"); [ ${#ARMS[@]} -gt 0 ] || ARMS=(base kl10 kl30)
 MINUTES=${MINUTES:-5} WORLDS=${WORLDS:-2048} DEVICE=${DEVICE:-cuda} HELD=${HELD:-0} NAME=${NAME:-gpu_sweep}
-RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=${REFINE:-1} INIT=${INIT:-default}
+RESUME=${RESUME:-0} PROC_COUNT=${PROC_COUNT:-32} BASELINE=${BASELINE:-0} REFINE=${REFINE:-1} INIT=${INIT:-default} WARM=${WARM:-0}
 [ -d "$DATA/mdm_dance" ] && [ -d "$DATA/mdm_text" ] || { echo "error: $DATA has no mdm_dance/ and mdm_text/" >&2; exit 2; }
 [ "$INIT" = default ] || [ -f "$INIT" ] || { echo "error: INIT=$INIT: no such policy file" >&2; exit 2; }
 printf -v INIT '%q' "$INIT"  # the arms' flags are split like a shell line (train_sweep.py: shlex)
@@ -106,7 +106,7 @@ WARMUP=(morph-warp train --motions "$DATA/mdm_dance" "$DATA/mdm_text" --out "$WO
         --worlds "$WORLDS" --iterations 2 --eval-every 1 --seed 0 --vae.epochs 1 --vae.min-steps 10)
 if [ "${DRY:-0}" = 1 ]; then
   printf '%s\n' "${CONFIGS[@]}" | grep -vx -- --config
-  [ "${WARM:-0}" = 1 ] && echo "warm-up: ${WARMUP[*]}"
+  [ "$WARM" = 1 ] && echo "warm-up: ${WARMUP[*]}"
   exit 0
 fi
 mkdir -p "$OUT" "$WORK"
@@ -124,7 +124,7 @@ generate walks --count 8 --labels walk --artifacts none --seed 7 &
 if [ "$HELD" = 1 ]; then generate held --count 200 --artifacts random --clean-share 0.5 --seed 2 & fi
 wait
 stage "clips generated in $WORK"
-if [ "${WARM:-0}" = 1 ]; then
+if [ "$WARM" = 1 ]; then
   "${WARMUP[@]}" > "$WORK/warmup.log" 2>&1 || { echo "error: the warm-up failed, see $WORK/warmup.log" >&2; exit 1; }
   stage "kernel cache warmed (2 iterations in $WORK/warmup)"
 fi
