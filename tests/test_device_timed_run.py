@@ -1,4 +1,5 @@
-"""benchmarks/device_timed_run.sh: a kept checkpoint's parts joined for the resume and the latest one split back.
+"""benchmarks/device_timed_run.sh: a kept checkpoint's parts, carried over two calls, joined for the resume, and the
+latest checkpoint split back.
 
 Run with ``DRY=1`` (``sweep_and_refine.sh`` prints its arms and trains nothing), a no-op unpack script and no
 install, so only the wrapper's own file handling is exercised."""
@@ -11,31 +12,35 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "device_timed_run.sh"
 
 
-def _run(tmp_path, *args):
+def _run(tmp_path, *args, carried="none"):
     env = {**os.environ, "HOME": str(tmp_path / "home"), "OUT": str(tmp_path / "out"), "UNPACK": str(tmp_path / "noop.sh"),
-           "DATA": str(tmp_path / "data"), "KEEP": str(tmp_path / "keep"), "INSTALL": "0", "DRY": "1"}
+           "DATA": str(tmp_path / "data"), "CARRIED": str(tmp_path / carried), "INSTALL": "0", "DRY": "1"}
     return subprocess.run(["bash", str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
 
 
 def test_bad_arguments_exit_2(tmp_path):
-    for args in ((), ("start", "5"), ("wait",), ("go", "1", "2")):
+    for args in ((), ("start", "5"), ("wait",), ("keep", "x"), ("go", "1", "2")):
         done = _run(tmp_path, *args)
         assert done.returncode == 2 and done.stderr.startswith("usage:")
 
 
-def test_kept_parts_become_the_resumed_checkpoint_and_come_back_split(tmp_path):
+def test_parts_kept_over_two_calls_become_the_resumed_checkpoint_and_come_back_split(tmp_path):
     (tmp_path / "noop.sh").write_text("true\n")
     for sub in ("mdm_dance", "mdm_text"):
         (tmp_path / "data" / sub).mkdir(parents=True)
-    keep = tmp_path / "keep" / "run"
-    keep.mkdir(parents=True)
+    first, second = tmp_path / "call1" / "run", tmp_path / "call2" / "run"
+    first.mkdir(parents=True)
+    second.mkdir(parents=True)
     blob = os.urandom(40_000)
-    (keep / "ckpt_00").write_bytes(blob[:25_000])
-    (keep / "ckpt_01").write_bytes(blob[25_000:])
-    (keep / "history.jsonl").write_text('{"iteration": 1}\n')
-    (keep / "log.txt").write_text("it 1\n")
+    (first / "ckpt_00").write_bytes(blob[:25_000])  # the first call carries one part ...
+    (second / "ckpt_01").write_bytes(blob[25_000:])  # ... the starting call the other and the run's files
+    (second / "history.jsonl").write_text('{"iteration": 1}\n')
+    (second / "log.txt").write_text("it 1\n")
     (tmp_path / "out").mkdir()
-    done = _run(tmp_path, "start", "1", "30")
+    kept = _run(tmp_path, "keep", carried="call1")
+    assert kept.returncode == 0 and "./run/ckpt_00" in kept.stdout
+    assert not (tmp_path / "home" / "w").exists()  # keep starts nothing
+    done = _run(tmp_path, "start", "1", "30", carried="call2")
     assert done.returncode == 0, done.stdout + done.stderr
     run = tmp_path / "home" / "w" / "runs" / "base"
     assert (run / "checkpoint.pt").read_bytes() == blob
