@@ -27,14 +27,14 @@ if [ "$what" != wait ] && [ -d "$CARRIED" ]; then
   mkdir -p "$KEEP" && cp -r "$CARRIED/." "$KEEP/" && echo "kept: $(cd "$KEEP" && find . -type f | sort | tr '\n' ' ')"
 fi
 [ "$what" = keep ] && exit 0
-source "$UNPACK" install || exit 1
-if [ "${INSTALL:-1}" = 1 ]; then
-  python3 -m pip install -q --no-deps --no-build-isolation -e . > /dev/null 2>&1 || { echo "pip install failed"; exit 1; }
-fi
 ARM=${ARM:-base} NAME=${NAME:-base_timed}
-W=$HOME/w O=$HOME/o RUN=$HOME/w/runs/$ARM
+W=$HOME/w O=$HOME/o RUN=$W/runs/$ARM
 log=$W/run.log
-if [ "$what" = start ]; then
+if [ "$what" = start ]; then  # a wait needs neither the packages nor the project installed: the run has them
+  source "$UNPACK" install || exit 1
+  if [ "${INSTALL:-1}" = 1 ]; then
+    python3 -m pip install -q --no-deps --no-build-isolation -e . > /dev/null 2>&1 || { echo "pip install failed"; exit 1; }
+  fi
   if [ -f "$KEEP/kcache/kc.tgz" ]; then mkdir -p ~/.cache && tar -C ~/.cache -xzf "$KEEP/kcache/kc.tgz" && echo "kernel cache unpacked"; fi
   mkdir -p "$W" "$O" "$RUN"
   RESUME=0
