@@ -12,7 +12,7 @@
 # as long as that machine. `start` resumes when KEEP/run/ckpt_* are there and unpacks KEEP/kcache/kc.tgz first.
 # Paths (relative to the repository root, as carried): UNPACK (default .dev/unpack.sh, a copy of the shared device
 # unpack script), DATA (default .dev/data, a copy of the shared generator outputs), CARRIED (default .ckpt). Settings: ARM (default base),
-# NAME (the sweep's name), WARM (default 1), EVAL_EVERY (default 100), CKPT (1: send the checkpoint's parts back
+# NAME (the sweep's name; only start reads it), WARM (default 1), EVAL_EVERY (default 100), CKPT (1: send the checkpoint's parts back
 # each call; default 1), INSTALL (1: install the project with pip first; default 1).
 # Each call copies to $OUT: ckpt_* (the latest checkpoint in 15 MiB parts: a returned file may be 16 MiB at most),
 # history.jsonl, log.txt, metrics.json; once the run ended also the sweep's JSON and the kernel cache (kc.tgz).
@@ -59,7 +59,7 @@ fi
 cp "$RUN/history.jsonl" "$RUN/log.txt" "$OUT/" 2> /dev/null
 [ -f "$RUN/metrics.json" ] && cp "$RUN/metrics.json" "$OUT/"
 if [ $rc = 0 ]; then
-  cp "$O/train_sweep_$NAME.json" "$OUT/" 2> /dev/null
+  cp "$O"/train_sweep_*.json "$OUT/" 2> /dev/null  # a glob: a wait call is not told the NAME its start was given
   [ -d ~/.cache/warp ] && tar -C ~/.cache -czf "$OUT/kc.tgz" warp
   ls -la "$OUT"
 fi

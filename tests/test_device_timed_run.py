@@ -49,3 +49,9 @@ def test_parts_kept_over_two_calls_become_the_resumed_checkpoint_and_come_back_s
     assert "base= --checkpoint-every 40 --eval-every 100" in log  # the default evaluation period reached the sweep
     parts = sorted((tmp_path / "out").glob("ckpt_*"))
     assert parts and b"".join(p.read_bytes() for p in parts) == blob
+    # a later wait call is not given the start's NAME: the ended sweep's table still comes back
+    (tmp_path / "home" / "o").mkdir(parents=True, exist_ok=True)
+    (tmp_path / "home" / "o" / "train_sweep_named_p2.json").write_text("{}")
+    waited = _run(tmp_path, "wait", "5")
+    assert waited.returncode == 0, waited.stdout + waited.stderr
+    assert (tmp_path / "out" / "train_sweep_named_p2.json").read_text() == "{}"
