@@ -37,14 +37,11 @@ import _solver_load  # noqa: E402
 
 
 def solver_options(text: str) -> dict:
-    """One ``--options`` value: a JSON object of SolverMuJoCo keyword arguments."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise argparse.ArgumentTypeError(f"not JSON: {text!r} ({e.msg})") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"must be a JSON object, got {text!r}")
-    return value
+    """One ``--options`` value: a JSON object of SolverMuJoCo keyword arguments (parsed as the CLI's JSON flags,
+    e.g. ``--env.solver-options``)."""
+    from morph_warp.cli.config_args import _parse_json_object
+
+    return _parse_json_object(text)
 
 
 def with_solver_options(policy, options: dict):
