@@ -77,14 +77,13 @@ def rollout_load(motions, policy, device: str, steps: int) -> dict:
     start = np.arange(env.world_count) % reference.clip_count
     obs = env.start_clips(start)
     load = _solver_load.SolverLoad(env.worlds.solver, steps)
-    with torch.no_grad():
-        t = time.perf_counter()
-        for _ in range(steps):
-            obs, _, _ = env.step(policy.act(obs))
-            load.sample()
-        if env.obs.device.type == "cuda":
-            torch.cuda.synchronize(env.obs.device)
-        ms = (time.perf_counter() - t) / steps * 1e3
+    t = time.perf_counter()
+    for _ in range(steps):
+        obs, _, _ = env.step(policy.act(obs))  # act runs without autograd
+        load.sample()
+    if env.obs.device.type == "cuda":
+        torch.cuda.synchronize(env.obs.device)
+    ms = (time.perf_counter() - t) / steps * 1e3
     return {"steps": steps, "ms_per_step": ms, **load.summary()}
 
 
@@ -120,7 +119,8 @@ def main(argv=None) -> int:
         result = refine_motions(motions, policy, device=args.device, batch=args.batch)
         refine_s = time.perf_counter() - t
         joints = [c.refined_joints for c in result.clips]
-        baseline = baseline or joints
+        if baseline is None:
+            baseline = joints
         summary = result.summary()
         arms.append({"options": options, "solver_options": policy.env_config.solver_options, "refine_s": refine_s,
                      "summary": summary, "overflow_world_steps": int(result.stats.get("overflow_world_steps", 0)),
@@ -136,7 +136,7 @@ def main(argv=None) -> int:
     rows = []
     for arm in arms:
         s, ld, clips = arm["summary"], arm["load"], arm["per_clip"].values()
-        rows.append([json.dumps(arm["options"]), f"{sum(c['accepted'] for c in clips)}/{len(clips)}",
+        rows.append([json.dumps(arm["options"]), f"{s['accepted']}/{s['clips']}",
                      "-" if s.get("mpjpe_mm_accepted") is None else f"{s['mpjpe_mm_accepted']:.1f}",
                      refined(s, "penetrate_mm"), refined(s, "float_mm"), refined(s, "skate_mm"),
                      f"{sum(c['drift_mm'] for c in clips) / len(clips):.1f}",
