@@ -12,7 +12,7 @@
 # as long as that machine. `start` resumes when KEEP/run/ckpt_* are there and unpacks KEEP/kcache/kc.tgz first.
 # Paths (relative to the repository root, as carried): UNPACK (default .dev/unpack.sh, a copy of the shared device
 # unpack script), DATA (default .dev/data, a copy of the shared generator outputs), CARRIED (default .ckpt). Settings: ARM (default base),
-# NAME (the sweep's name; only start reads it), WARM (default 1), EVAL_EVERY (default 100), CKPT (1: send the checkpoint's parts back
+# NAME (the sweep's name; only start reads it; a wait reads the ARM its start recorded), WARM (default 1), EVAL_EVERY (default 100), CKPT (1: send the checkpoint's parts back
 # each call; default 1), INSTALL (1: install the project with pip first; default 1).
 # Each call copies to $OUT: ckpt_* (the latest checkpoint in 15 MiB parts: a returned file may be 16 MiB at most),
 # history.jsonl, log.txt, metrics.json; once the run ended also the sweep's JSON and the kernel cache (kc.tgz).
@@ -27,8 +27,11 @@ if [ "$what" != wait ] && [ -d "$CARRIED" ]; then
   mkdir -p "$KEEP" && cp -r "$CARRIED/." "$KEEP/" && echo "kept: $(cd "$KEEP" && find . -type f | sort | tr '\n' ' ')"
 fi
 [ "$what" = keep ] && exit 0
+W=$HOME/w O=$HOME/o
+# a wait call is not told the ARM its start was given: the start records it, and a wait reads it back
+if [ "$what" = wait ] && [ -z "${ARM:-}" ] && [ -f "$W/arm" ]; then ARM=$(cat "$W/arm"); fi
 ARM=${ARM:-base} NAME=${NAME:-base_timed}
-W=$HOME/w O=$HOME/o RUN=$W/runs/$ARM
+RUN=$W/runs/$ARM
 log=$W/run.log
 if [ "$what" = start ]; then  # a wait needs neither the packages nor the project installed: the run has them
   source "$UNPACK" install || exit 1
@@ -36,7 +39,7 @@ if [ "$what" = start ]; then  # a wait needs neither the packages nor the projec
     python3 -m pip install -q --no-deps --no-build-isolation -e . > /dev/null 2>&1 || { echo "pip install failed"; exit 1; }
   fi
   if [ -f "$KEEP/kcache/kc.tgz" ]; then mkdir -p ~/.cache && tar -C ~/.cache -xzf "$KEEP/kcache/kc.tgz" && echo "kernel cache unpacked"; fi
-  mkdir -p "$W" "$O" "$RUN"
+  mkdir -p "$W" "$O" "$RUN" && echo "$ARM" > "$W/arm"
   RESUME=0
   if ls "$KEEP"/run/ckpt_* > /dev/null 2>&1; then
     cat "$KEEP"/run/ckpt_* > "$RUN/checkpoint.pt" && cp "$KEEP/run/history.jsonl" "$KEEP/run/log.txt" "$RUN/"

@@ -12,9 +12,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "device_timed_run.sh"
 
 
-def _run(tmp_path, *args, carried="none"):
+def _run(tmp_path, *args, carried="none", **extra):
     env = {**os.environ, "HOME": str(tmp_path / "home"), "OUT": str(tmp_path / "out"), "UNPACK": str(tmp_path / "noop.sh"),
-           "DATA": str(tmp_path / "data"), "CARRIED": str(tmp_path / carried), "INSTALL": "0", "DRY": "1"}
+           "DATA": str(tmp_path / "data"), "CARRIED": str(tmp_path / carried), "INSTALL": "0", "DRY": "1", **extra}
+    if "ARM" not in extra:
+        env.pop("ARM", None)  # the caller's own ARM must not reach the script
     return subprocess.run(["bash", str(SCRIPT), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
 
 
@@ -55,3 +57,19 @@ def test_parts_kept_over_two_calls_become_the_resumed_checkpoint_and_come_back_s
     waited = _run(tmp_path, "wait", "5")
     assert waited.returncode == 0, waited.stdout + waited.stderr
     assert (tmp_path / "out" / "train_sweep_named_p2.json").read_text() == "{}"
+
+
+def test_a_wait_follows_the_arm_its_start_was_given(tmp_path):
+    (tmp_path / "noop.sh").write_text("true\n")
+    for sub in ("mdm_dance", "mdm_text"):
+        (tmp_path / "data" / sub).mkdir(parents=True)
+    (tmp_path / "out").mkdir()
+    started = _run(tmp_path, "start", "1", "30", ARM="bf16")
+    assert started.returncode == 0, started.stdout + started.stderr
+    run = tmp_path / "home" / "w" / "runs" / "bf16"
+    (run / "checkpoint.pt").write_bytes(b"weights")  # what the run would have written by the wait
+    (run / "log.txt").write_text("it 9\n")
+    waited = _run(tmp_path, "wait", "5")  # not given ARM, as in the twenty-eighth session's call
+    assert waited.returncode == 0, waited.stdout + waited.stderr
+    assert b"".join(p.read_bytes() for p in sorted((tmp_path / "out").glob("ckpt_*"))) == b"weights"
+    assert (tmp_path / "out" / "log.txt").read_text() == "it 9\n"
