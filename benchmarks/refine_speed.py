@@ -17,7 +17,6 @@ simulation alone and for the whole call. Writes ``benchmarks/results/<--name>.js
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import tempfile
 import time
@@ -27,6 +26,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
+import _refine_env  # noqa: E402
 import _report  # noqa: E402
 import _solver_load  # noqa: E402
 
@@ -166,14 +166,7 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     import torch
     import warp as wp
 
-    from morph_warp.motion.preprocess import preprocess
-    from morph_warp.pipeline.refine import _env_config
-    from morph_warp.sim.env import ImitationEnv
-    from morph_warp.sim.reference import build_reference
-
-    clips = [preprocess(m, policy.max_tilt_deg)[0] for m in motions[:min(worlds, len(motions))]]
-    reference = build_reference(clips, float(policy.env_config.control_hz))
-    env = ImitationEnv(reference, _env_config(policy, worlds, 0), device=device)
+    env, reference = _refine_env.refine_env(motions[:min(worlds, len(motions))], policy, worlds, device)
     n, b = env.world_count, env.body_count
     steps = int(reference.clip_length.max()) - 1
     start = np.arange(n) % reference.clip_count
@@ -208,7 +201,7 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     # the same zero-action stepping, but a world that fails (or reaches its clip's end) restarts at its clip's first
     # frame, as in training and the env benchmark, instead of going on simulating a fallen humanoid as refine does
     del env
-    env = ImitationEnv(reference, dataclasses.replace(_env_config(policy, worlds, 0), auto_reset=True), device=device)
+    env, _ = _refine_env.refine_env(motions[:min(worlds, len(motions))], policy, worlds, device, auto_reset=True)
     out["env_only_restarting_ms"] = timed(False, False, "env_only_restarting")
     out["solver_load"] = loads
     batches = max(1, -(-units // n))

@@ -32,6 +32,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
+import _refine_env  # noqa: E402
 import _report  # noqa: E402
 import _solver_load  # noqa: E402
 
@@ -65,14 +66,7 @@ def rollout_load(motions, policy, device: str, steps: int) -> dict:
     import numpy as np
     import torch
 
-    from morph_warp.motion.preprocess import preprocess
-    from morph_warp.pipeline.refine import _env_config
-    from morph_warp.sim.env import ImitationEnv
-    from morph_warp.sim.reference import build_reference
-
-    clips = [preprocess(m, policy.max_tilt_deg)[0] for m in motions]
-    reference = build_reference(clips, float(policy.env_config.control_hz))
-    env = ImitationEnv(reference, _env_config(policy, len(clips), 0), device=device)
+    env, reference = _refine_env.refine_env(motions, policy, len(motions), device)
     steps = max(1, min(int(steps), int(reference.clip_length.max()) - 1))
     start = np.arange(env.world_count) % reference.clip_count
     obs = env.start_clips(start)
