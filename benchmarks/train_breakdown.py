@@ -97,14 +97,23 @@ def training_inputs(args, policy):
     return reference, vae
 
 
-def build(args, policy, reference, vae, timed: bool, bf16: bool = False):
+def ppo_config(policy, bf16: bool | None = None):
+    """The checkpoint's ``PPOConfig``; ``bf16`` True or False sets its networks' precision (``PPOConfig.bf16``)
+    whatever the checkpoint has, None keeps the checkpoint's."""
+    from morph_warp.pipeline.config_dicts import config_from_dict
+    from morph_warp.rl.config import PPOConfig
+
+    cfg = config_from_dict(PPOConfig, policy.config.get("ppo"))
+    return cfg if bf16 is None else dataclasses.replace(cfg, bf16=bool(bf16))
+
+
+def build(args, policy, reference, vae, timed: bool, bf16: bool | None = None):
     """(runner, env, timers) as ``morph-warp train --init`` builds them: ``timers`` is (TimedEnv, TimedReward) or
-    None. ``bf16``: the networks' layers in bfloat16 (``PPOConfig.bf16``) instead of the checkpoint's setting."""
+    None. ``bf16`` True / False: the networks' layers in bfloat16 / float32 (``PPOConfig.bf16``); None: the
+    checkpoint's setting."""
     import torch
 
-    from morph_warp.pipeline.config_dicts import config_from_dict
     from morph_warp.prior import PriorReward
-    from morph_warp.rl.config import PPOConfig
     from morph_warp.rl.runner import OnPolicyRunner
     from morph_warp.sim.env import ImitationEnv
     from morph_warp.sim.features import pose_feature_slice
@@ -120,11 +129,8 @@ def build(args, policy, reference, vae, timed: bool, bf16: bool = False):
     else:
         env_for_runner = env
     w_prior = float(policy.config.get("w_prior", 0.1))
-    ppo_cfg = config_from_dict(PPOConfig, policy.config.get("ppo"))
-    if bf16:
-        ppo_cfg = dataclasses.replace(ppo_cfg, bf16=True)
     torch.manual_seed(0)
-    runner = OnPolicyRunner(env_for_runner, ppo_cfg, extra_rewards=[("prior", w_prior, prior)])
+    runner = OnPolicyRunner(env_for_runner, ppo_config(policy, bf16), extra_rewards=[("prior", w_prior, prior)])
     runner.actor_critic.actor.load_state_dict(policy.actor_critic.actor.state_dict())
     if runner.normalizer is not None and policy.normalizer is not None:
         runner.normalizer.load_state_dict(policy.normalizer.state_dict())
@@ -136,8 +142,9 @@ def policy_steps(policy) -> int:
     return int(policy.config.get("ppo", {}).get("steps_per_env", 32))
 
 
-def run_train(args, policy, reference, vae, timed: bool, bf16: bool = False) -> dict:
-    """Part 1 (``timed`` False) or 2: means over ``--iterations`` iterations after one warm-up (``bf16``: part 4)."""
+def run_train(args, policy, reference, vae, timed: bool, bf16: bool | None = None) -> dict:
+    """Part 1 (``timed`` False) or 2: means over ``--iterations`` iterations after one warm-up (``bf16`` True and
+    False: part 4's two sides; None: the checkpoint's precision)."""
     runner, env, timers = build(args, policy, reference, vae, timed, bf16)
     runner.run_iteration()  # warm-up: graph capture, kernel loads, allocator
     if timers:  # count the timed iterations only
@@ -179,7 +186,8 @@ def main() -> int:
     p.add_argument("--env-steps", type=int, default=200, help="timed steps of the env-only part (default 200)")
     p.add_argument("--vae-epochs", type=int, default=1, help="Motion VAE epochs before timing (default 1)")
     p.add_argument("--bf16", action="store_true",
-                   help="also time training with the networks' layers in bfloat16 (PPOConfig.bf16; CUDA only)")
+                   help="also time training with the networks' layers in bfloat16 and in float32 side by side "
+                        "(PPOConfig.bf16, set whatever the checkpoint has; CUDA only)")
     p.add_argument("--name", default="train_breakdown", help="results file benchmarks/results/NAME.json")
     args = p.parse_args()
 
@@ -198,6 +206,8 @@ def main() -> int:
     train = run_train(args, policy, reference, vae, timed=False)
     timed = run_train(args, policy, reference, vae, timed=True)
     env_only = run_env_only(args, policy, reference)
+    # both sides run here: part 1 has the checkpoint's precision, which may already be bf16
+    full = run_train(args, policy, reference, vae, timed=False, bf16=False) if args.bf16 else None
     half = run_train(args, policy, reference, vae, timed=False, bf16=True) if args.bf16 else None
 
     steps = args.worlds * policy_steps(policy)
@@ -213,21 +223,23 @@ def main() -> int:
             ["  rest of collection", timed["rest_of_collect_s"], f"{100 * timed['rest_of_collect_s'] / it_timed:.1f}%", "-", "-"],
             ["  PPO update", timed["update_s"], f"{100 * timed['update_s'] / it_timed:.1f}%", "-", "-"],
             ["env only, random actions", steps / env_only["steps_per_s"], "-", env_only["steps_per_s"], rows_and_iterations(env_only)]]
-    if half is not None:
-        rows += [["train, networks in bf16", half["collect_s"] + half["update_s"], "-", half["steps_per_s"], "-"],
-                 ["  collection", half["collect_s"], "-", steps / half["collect_s"], "-"],
-                 ["  PPO update", half["update_s"], "-", "-", "-"]]
+    for name, part in (("float32", full), ("bf16", half)):
+        if part is not None:
+            rows += [[f"train, networks in {name}", part["collect_s"] + part["update_s"], "-", part["steps_per_s"], "-"],
+                     ["  collection", part["collect_s"], "-", steps / part["collect_s"], "-"],
+                     ["  PPO update", part["update_s"], "-", "-", "-"]]
     print(format_table(header, rows))
     ratio = train["steps_per_s"] / env_only["steps_per_s"]
     like = train["steps_per_s"] / (steps / timed["env_step_s"])
     print(f"training / env-only (random actions): {ratio:.3f}; training / env.step under the policy: {like:.3f}")
     if half is not None:
-        print(f"training with bf16 networks / float32: {half['steps_per_s'] / train['steps_per_s']:.3f} "
-              f"(PPO update {half['update_s']:.3f} s against {train['update_s']:.3f})")
+        print(f"training with bf16 networks / float32: {half['steps_per_s'] / full['steps_per_s']:.3f} "
+              f"(PPO update {half['update_s']:.3f} s against {full['update_s']:.3f})")
     payload = {"benchmark": "train_breakdown", **environment(args.device), "checkpoint": Path(checkpoint).name,
                "worlds": args.worlds, "iterations": args.iterations, "steps_per_iteration": steps,
                "clips": int(reference.clip_count), "train": train, "train_timed": timed, "env_only_random": env_only,
-               "train_over_env_only": ratio, "train_over_env_step_under_policy": like, "train_bf16": half}
+               "train_over_env_only": ratio, "train_over_env_step_under_policy": like, "train_fp32": full,
+               "train_bf16": half, "checkpoint_bf16": bool(ppo_config(policy).bf16)}
     print("wrote", write_result(args.name, payload))
     return 0
 

@@ -47,3 +47,15 @@ def test_timed_reward_returns_the_function_value_and_its_time():
     timed = train_breakdown.TimedReward(slow, lambda: None)
     out = timed(torch.zeros(2, 3), torch.ones(2, 3), torch.zeros(2))
     assert torch.equal(out, torch.full((2,), 3.0)) and 0.01 <= timed.seconds < 1.0
+
+
+class _Policy:
+    config = {"ppo": {"bf16": True, "steps_per_env": 16}}
+
+
+def test_ppo_config_sets_the_precision_whatever_the_checkpoint_has():
+    # the twenty-eighth session's bf16 checkpoint timed "bf16 against float32" as bf16 against bf16
+    assert train_breakdown.ppo_config(_Policy()).bf16 is True
+    assert train_breakdown.ppo_config(_Policy(), bf16=False).bf16 is False
+    assert train_breakdown.ppo_config(_Policy(), bf16=True).bf16 is True
+    assert train_breakdown.ppo_config(_Policy(), bf16=False).steps_per_env == 16
