@@ -430,3 +430,23 @@ def test_velocity_feedforward_targets_the_reference_rates():
         if on:
             assert np.abs(expect).max() > 0.5, "the running clip's hinges move"
         assert not target[:, :lay.hinge_dof_start].any(), "the free root is not driven"
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs CUDA")
+def test_a_step_launched_kernel_by_kernel_advances_the_state_as_its_graph_does():
+    """``step(capture=False)`` (for profilers) and the captured graph run the same kernels on the same buffers:
+    mixing them, two envs of one seed stay together."""
+    from morph_warp.assets import asset_path
+    from morph_warp.motion.formats import read_motions
+
+    reference = build_reference(read_motions(asset_path("samples/run_in_circle_results.npy")), 30.0)
+    envs = [ImitationEnv(reference, EnvConfig(world_count=4, seed=1), device="cuda") for _ in range(2)]
+    actions = torch.zeros((4, envs[0].action_size), device="cuda")
+    for e in envs:
+        e.reset()
+    for k in range(6):
+        envs[0].step(actions)  # always the graph
+        envs[1].step(actions, capture=k % 2 == 0)  # the graph, then launched one by one, in turn
+    torch.cuda.synchronize()
+    torch.testing.assert_close(envs[1].obs, envs[0].obs, rtol=1e-4, atol=1e-4)
+    assert torch.equal(envs[1].episode_length, envs[0].episode_length)

@@ -567,11 +567,14 @@ class ImitationEnv:
             with self._on_stream():
                 sampling.update_weights(self._clip_ended, self._clip_failed, self._weights, device=self.device)
 
-    def step(self, actions=None):
+    def step(self, actions=None, capture: bool = True):
         """Advance every world one policy step; done worlds are reset before the new ``obs`` is written.
 
         Args:
             actions: optional (N, 69) torch tensor copied into ``self.actions`` first.
+            capture: on CUDA, replay the step's CUDA graph (captured on the first call). False launches the same
+                kernels one by one instead, as on CPU: slower, but a profiler then sees each kernel
+                (``benchmarks/step_profile.py``). The state advances the same either way.
 
         Returns:
             (obs, reward, done) torch views; ``terms``, ``mpjpe``, ``terminated``, ``truncated``,
@@ -579,7 +582,11 @@ class ImitationEnv:
         """
         if actions is not None:
             self.actions.copy_(actions)
-        if self.device.is_cuda:
+        if self.device.is_cuda and not capture:
+            with self._on_stream():
+                self._step_device()
+                self._post_step_device()
+        elif self.device.is_cuda:
             with self._on_stream():
                 if self._graph is None:
                     if self._steps % 2:
