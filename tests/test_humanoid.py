@@ -437,3 +437,32 @@ def test_contact_timeconst_sets_every_contact_shape_and_its_solref(worlds):
     np.testing.assert_array_equal(worlds.model.shape_material_kd.numpy(), 100.0)
     with pytest.raises(ValueError, match="contact_timeconst_s"):
         build_humanoid_worlds(1, device="cpu", contact_timeconst_s=0.0)
+
+
+def test_the_mass_matrix_is_factorised_densely_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):
+    """By default the humanoid's 75-DoF block of the mass matrix is factorised by one tile Cholesky a world, not by
+    MuJoCo Warp's sparse LDL (one launch per tree level, its choice above 64 DoFs); MuJoCo Warp's limit is put back
+    after the build; and falling, driven worlds end 120 solver steps within float rounding of the sparse path's."""
+    from mujoco_warp._src import types as mjw_types
+
+    from morph_warp.sim.humanoid import build_humanoid_worlds
+
+    _, newton = newton_mods
+    limit = mjw_types.M_BLOCK_DENSE_MAX
+    sparse = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", dense_mass_factor=False)
+    assert mjw_types.M_BLOCK_DENSE_MAX == limit == 64
+    dense_model, sparse_model = worlds.solver.mjw_model, sparse.solver.mjw_model
+    assert [(t.size, t.adr.size) for t in dense_model.M_tiles] == [(75, 1)] and len(dense_model.qLD_updates) == 0
+    assert sparse_model.M_tiles == () and len(sparse_model.qLD_updates) > 10
+    rng = np.random.default_rng(5)
+    q = np.tile(worlds.layout.rest_joint_q, (WORLDS, 1)).astype(np.float32)
+    q[:, 2] += 0.05
+    targets = q + np.concatenate([np.zeros((WORLDS, 7)), rng.normal(0.0, 0.4, (WORLDS, 69))], axis=1).astype(np.float32)
+    ends = []
+    for w in (worlds, sparse):
+        control = w.model.control()
+        control.joint_target_q.assign(targets.reshape(-1))
+        ends.append(_run(w, _fresh_state(w, newton, q), control, 120).body_q.numpy())
+    start = _fresh_state(worlds, newton, q).body_q.numpy()
+    assert np.abs(ends[0][:, :3] - start[:, :3]).max() > 0.01  # the bodies moved
+    np.testing.assert_allclose(ends[0], ends[1], atol=1e-4)

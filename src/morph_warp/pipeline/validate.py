@@ -127,7 +127,8 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
         c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")
     c.choice("gains", tuple(sorted(PD_GAIN_TABLES)))
-    for name in ("velocity_feedforward", "hard_negative", "ground_resets", "ground_reference", "random_start", "auto_reset"):
+    for name in ("velocity_feedforward", "hard_negative", "ground_resets", "ground_reference", "random_start", "auto_reset",
+                 "dense_mass_factor"):
         c.boolean(name)
     c.number("first_frame_share", 0, 1)
     c.integer("seed", 0)

@@ -178,6 +178,13 @@ class EnvConfig:
     H100), it accepted 180 of the 200 at 1.4 mm: that policy is the bundled one, whose saved config refine uses
     (see benchmarks/RESULTS.md)"""
 
+    dense_mass_factor: bool = True
+    """factorise the humanoid's mass matrix (one kinematic tree of 75 DoFs) with one dense tile Cholesky a world
+    instead of MuJoCo Warp's sparse LDL, which it uses for trees over 64 DoFs (``sim.humanoid.dense_mass_factorization``).
+    The same physics up to float rounding (which, as the GPU's own, moves borderline clips: on the 14 shared clips the
+    bundled policy accepts 7 with it and 6 without, on CPU, ``benchmarks/mass_factor.py``), so checkpoints saved before
+    the field existed take it too; False for side-by-side benchmarks"""
+
     @property
     def solver_steps_per_control(self) -> int:
         ratio = self.physics_hz / self.control_hz
@@ -202,7 +209,7 @@ def build_env_worlds(config: EnvConfig, device=None):
     before the reference is known."""
     return build_humanoid_worlds(config.world_count, device=device, gains=config.gains, solver_options=config.solver_options,
                                  floor_height_m=config.floor_height_m, velocity_targets=config.velocity_feedforward,
-                                 contact_timeconst_s=config.contact_timeconst_s)
+                                 contact_timeconst_s=config.contact_timeconst_s, dense_mass_factor=config.dense_mass_factor)
 
 
 def saved_env_values(values: dict | None) -> dict:

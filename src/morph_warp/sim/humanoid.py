@@ -28,6 +28,7 @@ SolverMuJoCo compiles this into the file's ``contype="1" conaffinity="0"``-equiv
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +54,33 @@ HUMANOID_ASSET = "smpl_humanoid.xml"
 DEFAULT_SOLVER_OPTIONS = {"njmax": 256, "nconmax": 64}
 # Newton collision group of the humanoid's shapes (negative: collides with everything but itself)
 HUMANOID_COLLISION_GROUP = -1
+
+
+@contextlib.contextmanager
+def dense_mass_factorization(block_dofs: int):
+    """While a solver is built, let MuJoCo Warp factorise mass-matrix blocks of up to ``block_dofs`` DoFs densely.
+
+    MuJoCo Warp factorises each kinematic tree's block of the mass matrix with one tile Cholesky per world up to
+    ``M_BLOCK_DENSE_MAX`` (64) DoFs, and beyond that by sparse LDL: one kernel launch per tree level, with atomic
+    updates. The humanoid is one tree of 75 DoFs, so it took the sparse path, 29 levels a factorisation, and on an
+    H100 at 16,384 worlds that kernel was 43% of the GPU time of an env step (benchmarks/RESULTS.md,
+    ``benchmarks/step_profile.py``). Both paths factorise the same matrix: 120 solver steps of 4 falling humanoids
+    end within 2e-6 of each other (CPU). MuJoCo Warp reads the limit from its private ``types`` module when it lays
+    out the model, so it is raised there for the build and put back after; where that attribute is missing (another
+    MuJoCo Warp) the build keeps MuJoCo Warp's own choice."""
+    try:
+        from mujoco_warp._src import types as mjw_types
+    except ImportError:
+        mjw_types = None
+    old = getattr(mjw_types, "M_BLOCK_DENSE_MAX", None)
+    if old is None:
+        yield
+        return
+    mjw_types.M_BLOCK_DENSE_MAX = max(int(old), int(block_dofs))
+    try:
+        yield
+    finally:
+        mjw_types.M_BLOCK_DENSE_MAX = old
 
 
 @dataclass(frozen=True)
@@ -335,6 +363,7 @@ def build_humanoid_worlds(
     velocity_targets: bool = False,
     share_collision_rows: bool = True,
     contact_timeconst_s: float | None = None,
+    dense_mass_factor: bool = True,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -355,6 +384,8 @@ def build_humanoid_worlds(
         contact_timeconst_s: time constant t of every contact shape (the humanoid's and the plane's), seconds: shape
             stiffness ke = 1 / t^2 and damping kd = 2 / t, which SolverMuJoCo turns into solref (t, 1); see
             ``EnvConfig.contact_timeconst_s``. None: Newton's shape defaults (ke 2500, kd 100: t = 0.02 s).
+        dense_mass_factor: factorise the humanoid's mass matrix with one dense tile Cholesky instead of MuJoCo Warp's
+            sparse LDL (:func:`dense_mass_factorization`); the same physics, faster.
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -374,7 +405,9 @@ def build_humanoid_worlds(
         # diverging kinematics; it maps bodies and DoFs correctly (tests/test_humanoid.py checks the
         # solver against eval_fk and against add_mjcf's depth-first model of the same file).
         warnings.filterwarnings("ignore", message="Joint order is not in depth-first topological order")
-        solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
+        dofs = layout.joint_dof_count  # one tree per world: its block of the mass matrix
+        with dense_mass_factorization(dofs) if dense_mass_factor else contextlib.nullcontext():
+            solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
     if share_collision_rows:
         share_identical_collision_rows(solver, world_count)
     state_0, state_1 = model.state(), model.state()
