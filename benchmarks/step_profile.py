@@ -31,38 +31,50 @@ from _report import environment, format_table, write_result  # noqa: E402
 from _solver_load import SolverLoad  # noqa: E402
 from solver_tolerance import solver_options, with_solver_options  # noqa: E402
 
-_HASH = re.compile(r"_[0-9a-f]{8}$")
+_PREFIX = re.compile(r"^(forward|backward) kernel ")
+_SUFFIX = re.compile(r"(_cuda_kernel_(forward|backward))?(_[0-9a-f]{8})?$")
+
+
+def kernel_key(name: str) -> str:
+    """The kernel key in a Warp timing name: without a "forward kernel " prefix, a "_cuda_kernel_forward" suffix
+    and the 8-digit hash (``timing_end`` names a kernel of a ``module="unique"`` Warp module, as MuJoCo Warp's
+    kernel factories make, without the prefix)."""
+    return _SUFFIX.sub("", _PREFIX.sub("", name), count=1)
 
 
 def kernel_modules() -> dict[str, str]:
-    """Kernel key -> the name of the Warp module that defines it, over every module loaded so far (a key two
-    modules define maps to the first)."""
+    """Kernel key -> the Python module that defines the kernel's function (for a factory's kernel, the factory's
+    module, e.g. ``mujoco_warp._src.smooth``; else the Warp module's name), over every Warp module loaded so far (a
+    key two modules define maps to the first)."""
     import warp._src.context as context
 
     out: dict[str, str] = {}
     for module_name, module in list(context.user_modules.items()):
-        for key in list(module.kernels):
-            out.setdefault(key, module_name)
+        for key, kernel in list(module.kernels.items()):
+            out.setdefault(key, getattr(getattr(kernel, "func", None), "__module__", None) or module_name)
     return out
 
 
 def group_timings(results, modules: dict[str, str], steps: int) -> dict:
     """Sum Warp ``TimingResult`` s (``name``, ``elapsed`` ms) over ``steps`` env steps.
 
-    Kernel names come as ``forward kernel KEY_HASH8``; copies and memsets under their own names. Returns
+    Kernels are named as :func:`kernel_key` reads them; copies and memsets under their own names. Returns
     ``{"by_module": {module: ms a step}, "by_kernel": {KEY: ms a step}, "launches": {KEY: launches a step},
     "total_ms": ms a step}``, each dict sorted by time, largest first. Kernels of no known module go under
-    "(other kernels)"; copies and memsets under "(copies and memsets)"."""
+    "(other kernels)", Warp's built-in kernels under "(warp builtins)", copies and memsets under
+    "(copies and memsets)"."""
     by_module: dict[str, float] = defaultdict(float)
     by_kernel: dict[str, float] = defaultdict(float)
     launches: dict[str, int] = defaultdict(int)
     for r in results:
         name = r.name
-        if name.startswith(("forward kernel ", "backward kernel ")):
-            key = _HASH.sub("", name.split(" ", 2)[2])
-            module = modules.get(key, "(other kernels)")
+        if name.startswith(("memcpy", "memset")):
+            key = module = "(copies and memsets)"
+        elif name.startswith("builtin kernel "):
+            key, module = name, "(warp builtins)"
         else:
-            key = module = "(copies and memsets)" if name.startswith(("memcpy", "memset")) else name
+            key = kernel_key(name)
+            module = modules.get(key, "(other kernels)")
         by_module[module] += r.elapsed
         by_kernel[key] += r.elapsed
         launches[key] += 1

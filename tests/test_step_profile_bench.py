@@ -17,7 +17,7 @@ def _result(name, ms):
 
 
 def test_timings_are_summed_by_module_and_kernel_per_step():
-    results = [_result("forward kernel solve_a1b2c3d4", 3.0), _result("forward kernel solve_a1b2c3d4", 1.0),
+    results = [_result("forward kernel solve_a1b2c3d4", 3.0), _result("solve_a1b2c3d4", 1.0),  # a unique module's
                _result("forward kernel collide_0000ffff", 2.0), _result("forward kernel mystery_12345678", 0.5),
                _result("memcpy DtoD", 0.25), _result("memset", 0.25)]
     modules = {"solve": "mujoco_warp._src.solver", "collide": "mujoco_warp._src.collision_driver"}
@@ -29,9 +29,20 @@ def test_timings_are_summed_by_module_and_kernel_per_step():
     assert out["total_ms"] == pytest.approx(3.5)
 
 
-def test_kernel_modules_knows_mujoco_warps_solver_kernels():
-    importlib.import_module("mujoco_warp")  # defines its kernels on import
+def test_kernel_keys_lose_prefix_suffix_and_hash():
+    assert step_profile.kernel_key("forward kernel _nxn_broadphase__locals__kernel_9b43d028") == \
+        "_nxn_broadphase__locals__kernel"
+    assert step_profile.kernel_key("_qLD_acc__locals__kernel_2dad5e89") == "_qLD_acc__locals__kernel"
+    assert step_profile.kernel_key("step_cuda_kernel_forward") == "step"
+    assert step_profile.kernel_key("plain") == "plain"
 
+
+def test_kernel_modules_names_the_module_of_a_factorys_kernel():
+    """MuJoCo Warp's kernel factories put each kernel in a Warp module of its own ("unique"); the profile groups it
+    under the Python module of the factory, as it does MuJoCo Warp's plain kernels."""
+    importlib.import_module("mujoco_warp")  # defines its plain kernels on import
+    smooth = importlib.import_module("mujoco_warp._src.smooth")
+    smooth._qLD_acc(0, False)  # a factory's kernel, made as a model build makes it
     modules = step_profile.kernel_modules()
-    solver = [k for k, m in modules.items() if m == "mujoco_warp._src.solver"]
-    assert solver and all(isinstance(k, str) for k in solver)
+    assert modules["_qLD_acc__locals__kernel"] == "mujoco_warp._src.smooth"
+    assert any(m == "mujoco_warp._src.solver" for m in modules.values())
