@@ -5,8 +5,8 @@ each kernel (MuJoCo Warp's collision, smooth dynamics, constraint, solver...; ou
         --checkpoint OUT/best_policy.pt --worlds 16384 --options '{}' '{"njmax": 128}'
 
 For each ``--options`` arm (``SolverMuJoCo`` keyword arguments over the checkpoint's env, as
-``solver_tolerance.py`` takes them) the training env of the checkpoint (``auto_reset``, ``--worlds`` worlds, the
-clips) steps under the policy's sampled actions: first ``--steps`` steps replayed from the CUDA graph, timed as
+``solver_tolerance.py`` takes them), under each ``--mass-factor``, the training env of the checkpoint
+(``auto_reset``, ``--worlds`` worlds, the clips) steps under the policy's sampled actions: first ``--steps`` steps replayed from the CUDA graph, timed as
 training runs them (ms a step); then ``--profile-steps`` more launched kernel by kernel (``ImitationEnv.step``
 with ``capture=False``) inside ``warp.timing_begin`` / ``timing_end``, which times every kernel, copy and
 memset on the GPU. Kernel launches outside a graph cost more host time than in one, and MuJoCo Warp's solver loop
@@ -87,15 +87,16 @@ def group_timings(results, modules: dict[str, str], steps: int) -> dict:
             "launches": {k: launches[k] / n for k in per_step(by_kernel)}, "total_ms": sum(by_module.values()) / n}
 
 
-def profile_arm(args, policy, reference, options: dict) -> dict:
-    """One arm: the timed graph steps, then the profiled ones (see the module docstring)."""
+def profile_arm(args, policy, reference, options: dict, dense: bool) -> dict:
+    """One arm: the timed graph steps, then the profiled ones (see the module docstring); ``dense``: the env's
+    ``dense_mass_factor``."""
     import torch
     import warp as wp
 
     from morph_warp.sim.env import ImitationEnv
 
     cfg = dataclasses.replace(with_solver_options(policy, options).env_config, world_count=args.worlds, seed=0,
-                              auto_reset=True)
+                              auto_reset=True, dense_mass_factor=dense)
     env = ImitationEnv(reference, cfg, device=args.device)
     torch.manual_seed(0)
     obs = env.reset()
@@ -128,7 +129,7 @@ def profile_arm(args, policy, reference, options: dict) -> dict:
     sync()
     uncaptured_ms = (time.perf_counter() - t) / args.profile_steps * 1e3
     results = wp.timing_end()
-    out = {"options": options, "graph_ms_per_step": graph_ms, "uncaptured_ms_per_step": uncaptured_ms,
+    out = {"options": options, "dense_mass_factor": dense, "graph_ms_per_step": graph_ms, "uncaptured_ms_per_step": uncaptured_ms,
            "world_steps_per_s": args.worlds / graph_ms * 1e3, "solver_load": load.summary(),
            **group_timings(results, kernel_modules(), args.profile_steps)}
     del env
@@ -149,6 +150,9 @@ def main(argv=None) -> int:
                    "profiled (default 4)")
     p.add_argument("--options", nargs="+", type=solver_options, default=[{}],
                    help="SolverMuJoCo keyword arguments as JSON objects, one per arm (default: '{}', the policy's own)")
+    p.add_argument("--mass-factor", choices=("dense", "sparse", "both"), default="dense",
+                   help="the humanoid's mass matrix factorised densely (EnvConfig.dense_mass_factor, the default), by "
+                        "MuJoCo Warp's sparse LDL, or both: every --options arm under each (default dense)")
     p.add_argument("--top", type=int, default=15, help="kernels listed per arm (default 15)")
     p.add_argument("--name", default="step_profile", help="results file benchmarks/results/NAME.json")
     args = p.parse_args(argv)
@@ -170,10 +174,12 @@ def main(argv=None) -> int:
     policy = load_policy(checkpoint, device=args.device)
     clips = load_motions(expand_inputs(args.motions), max_tilt_deg=policy.max_tilt_deg)  # as training prepares them
     reference = build_reference(clips, float(policy.env_config.control_hz))
-    arms = [profile_arm(args, policy, reference, options) for options in args.options]
+    factors = {"dense": (True,), "sparse": (False,), "both": (False, True)}[args.mass_factor]
+    arms = [profile_arm(args, policy, reference, options, dense) for options in args.options for dense in factors]
 
     modules = list(dict.fromkeys(m for arm in arms for m in arm["by_module"]))
-    header = ["GPU ms a step by module"] + [str(arm["options"] or "{}") for arm in arms]
+    header = ["GPU ms a step by module"] + [f"{arm['options'] or '{}'} {'dense' if arm['dense_mass_factor'] else 'sparse'}"
+                                             for arm in arms]
     rows = [[m] + [arm["by_module"].get(m, 0.0) for arm in arms] for m in modules]
     rows += [["all GPU activity (profiled steps)"] + [arm["total_ms"] for arm in arms],
              ["ms a step, launched one by one"] + [arm["uncaptured_ms_per_step"] for arm in arms],
@@ -182,7 +188,7 @@ def main(argv=None) -> int:
     print(format_table(header, rows))
     for arm in arms:
         top = list(arm["by_kernel"].items())[: args.top]
-        print(f"\nlargest kernels, {arm['options'] or '{}'}:")
+        print(f"\nlargest kernels, {arm['options'] or '{}'} {'dense' if arm['dense_mass_factor'] else 'sparse'}:")
         print(format_table(["kernel", "ms a step", "launches a step"],
                            [[k, v, arm["launches"][k]] for k, v in top]))
     payload = {"benchmark": "step_profile", **environment(args.device), "checkpoint": Path(checkpoint).name,
