@@ -21,12 +21,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _report  # noqa: E402
-from solver_tolerance import body_drift_mm, rollout_load  # noqa: E402
+from solver_tolerance import refine_arm, refined_metric  # noqa: E402
 
 
 def with_mass_factor(policy, dense: bool):
@@ -49,36 +48,24 @@ def main(argv=None) -> int:
 
     from morph_warp.cli.common import expand_inputs
     from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline.refine import read_inputs, refine_motions
+    from morph_warp.pipeline.refine import read_inputs
 
     wp.config.log_level = wp.LOG_WARNING
     motions = read_inputs(expand_inputs(args.motions))
     base_policy = load_policy(args.checkpoint, device=args.device)
     arms, baseline = [], None
     for dense in (False, True):
-        policy = with_mass_factor(base_policy, dense)
-        t = time.perf_counter()
-        result = refine_motions(motions, policy, device=args.device, batch=args.batch)
-        refine_s = time.perf_counter() - t
-        joints = [c.refined_joints for c in result.clips]
+        record, joints = refine_arm(motions, with_mass_factor(base_policy, dense), args.device, args.batch, args.steps,
+                                    baseline)
         baseline = joints if baseline is None else baseline
-        arms.append({"dense_mass_factor": dense, "refine_s": refine_s, "simulate_s": result.timings["simulate_s"],
-                     "summary": result.summary(),
-                     "per_clip": {c.name: {"accepted": bool(c.accepted), "mpjpe_mm": round(float(c.mpjpe_mm), 1),
-                                           "drift_mm": round(body_drift_mm(j, b), 2)}
-                                  for c, j, b in zip(result.clips, joints, baseline)},
-                     "load": rollout_load(motions, policy, args.device, args.steps)})
-
-    def refined(summary, key):
-        value = (summary.get("refined_accepted") or {}).get(key)
-        return "-" if value is None else f"{value:.2f}"
+        arms.append({"dense_mass_factor": dense, **record})
 
     rows = []
     for arm in arms:
         s, ld, clips = arm["summary"], arm["load"], arm["per_clip"].values()
         rows.append(["dense tile Cholesky" if arm["dense_mass_factor"] else "sparse LDL", f"{s['accepted']}/{s['clips']}",
                      "-" if s.get("mpjpe_mm_accepted") is None else f"{s['mpjpe_mm_accepted']:.1f}",
-                     refined(s, "penetrate_mm"), refined(s, "float_mm"), refined(s, "skate_mm"),
+                     refined_metric(s, "penetrate_mm"), refined_metric(s, "float_mm"), refined_metric(s, "skate_mm"),
                      f"{sum(c['drift_mm'] for c in clips) / len(clips):.1f}", f"{arm['simulate_s']:.1f}",
                      f"{ld['ms_per_step']:.1f}", f"{ld['solver_iterations_max_per_step']:.2f}"])
     _report.print_table(["mass matrix", "accepted", "MPJPE mm (accepted)", "Penetrate mm (accepted)",

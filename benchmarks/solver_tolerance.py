@@ -81,6 +81,34 @@ def rollout_load(motions, policy, device: str, steps: int) -> dict:
     return {"steps": steps, "ms_per_step": ms, **load.summary()}
 
 
+def refine_arm(motions, policy, device: str, batch, steps: int, baseline=None) -> tuple[dict, list]:
+    """One arm: ``refine_motions`` of every clip with ``policy`` (one pass) and a :func:`rollout_load` of at most
+    ``steps`` policy steps. Returns (record, the refined joints per clip): the record holds ``refine_s`` (wall
+    seconds of the call), ``simulate_s`` (its simulate stage), ``summary`` (refine's), ``overflow_world_steps``,
+    ``per_clip`` (accepted, MPJPE mm and the drift in mm of its refined body origins from ``baseline``'s, the
+    refined joints of an earlier arm; None: from this arm's own, 0) and ``load``."""
+    from morph_warp.pipeline.refine import refine_motions
+
+    t = time.perf_counter()
+    result = refine_motions(motions, policy, device=device, batch=batch)
+    refine_s = time.perf_counter() - t
+    joints = [c.refined_joints for c in result.clips]
+    baseline = joints if baseline is None else baseline
+    record = {"refine_s": refine_s, "simulate_s": result.timings["simulate_s"], "summary": result.summary(),
+              "overflow_world_steps": int(result.stats.get("overflow_world_steps", 0)),
+              "per_clip": {c.name: {"accepted": bool(c.accepted), "mpjpe_mm": round(float(c.mpjpe_mm), 1),
+                                    "drift_mm": round(body_drift_mm(j, b), 2)}
+                           for c, j, b in zip(result.clips, joints, baseline)},
+              "load": rollout_load(motions, policy, device, steps)}
+    return record, joints
+
+
+def refined_metric(summary: dict, key: str) -> str:
+    """A refine summary's metric ``key`` over the accepted clips' refined motions, as table text ("-" when none)."""
+    value = (summary.get("refined_accepted") or {}).get(key)
+    return "-" if value is None else f"{value:.2f}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", default="assets/default_policy.pt",
@@ -101,7 +129,7 @@ def main(argv=None) -> int:
 
     from morph_warp.cli.common import expand_inputs
     from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline.refine import read_inputs, refine_motions
+    from morph_warp.pipeline.refine import read_inputs
 
     wp.config.log_level = wp.LOG_WARNING
     motions = read_inputs(expand_inputs(args.motions))
@@ -109,30 +137,16 @@ def main(argv=None) -> int:
     arms, baseline = [], None
     for options in args.options:
         policy = with_solver_options(base_policy, options)
-        t = time.perf_counter()
-        result = refine_motions(motions, policy, device=args.device, batch=args.batch)
-        refine_s = time.perf_counter() - t
-        joints = [c.refined_joints for c in result.clips]
-        if baseline is None:
-            baseline = joints
-        summary = result.summary()
-        arms.append({"options": options, "solver_options": policy.env_config.solver_options, "refine_s": refine_s,
-                     "summary": summary, "overflow_world_steps": int(result.stats.get("overflow_world_steps", 0)),
-                     "per_clip": {c.name: {"accepted": bool(c.accepted), "mpjpe_mm": round(float(c.mpjpe_mm), 1),
-                                           "drift_mm": round(body_drift_mm(j, b), 2)}
-                                  for c, j, b in zip(result.clips, joints, baseline)},
-                     "load": rollout_load(motions, policy, args.device, args.steps)})
-
-    def refined(summary, key):
-        value = (summary.get("refined_accepted") or {}).get(key)
-        return "-" if value is None else f"{value:.2f}"
+        record, joints = refine_arm(motions, policy, args.device, args.batch, args.steps, baseline)
+        baseline = joints if baseline is None else baseline
+        arms.append({"options": options, "solver_options": policy.env_config.solver_options, **record})
 
     rows = []
     for arm in arms:
         s, ld, clips = arm["summary"], arm["load"], arm["per_clip"].values()
         rows.append([json.dumps(arm["options"]), f"{s['accepted']}/{s['clips']}",
                      "-" if s.get("mpjpe_mm_accepted") is None else f"{s['mpjpe_mm_accepted']:.1f}",
-                     refined(s, "penetrate_mm"), refined(s, "float_mm"), refined(s, "skate_mm"),
+                     refined_metric(s, "penetrate_mm"), refined_metric(s, "float_mm"), refined_metric(s, "skate_mm"),
                      f"{sum(c['drift_mm'] for c in clips) / len(clips):.1f}",
                      f"{ld['solver_iterations_max_per_step']:.2f}", f"{ld['solver_iterations_mean']:.2f}",
                      f"{ld['constraint_rows_mean']:.1f}", f"{arm['overflow_world_steps']:,}", f"{ld['ms_per_step']:.1f}",

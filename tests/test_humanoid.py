@@ -399,6 +399,22 @@ def test_velocity_targets_add_damping_towards_the_target_rate(worlds, newton_mod
     assert np.mean(moved > 0) > 0.9, "a positive target rate pushes most hinges forward"
 
 
+def _dropped_and_driven(builds, newton, seed: int):
+    """The rest pose dropped from 5 cm (the soles hit the floor) and driven to random hinge targets, a different one
+    in each world, for 120 solver steps in each of ``builds`` (HumanoidWorlds of WORLDS worlds): (start joint_q, the
+    body_q each build ends with)."""
+    rng = np.random.default_rng(seed)
+    q = np.tile(builds[0].layout.rest_joint_q, (WORLDS, 1)).astype(np.float32)
+    q[:, 2] += 0.05
+    targets = q + np.concatenate([np.zeros((WORLDS, 7)), rng.normal(0.0, 0.4, (WORLDS, 69))], axis=1).astype(np.float32)
+    ends = []
+    for w in builds:
+        control = w.model.control()
+        control.joint_target_q.assign(targets.reshape(-1))
+        ends.append(_run(w, _fresh_state(w, newton, q), control, 120).body_q.numpy())
+    return q, ends
+
+
 def test_shared_collision_rows_simulate_as_the_per_world_copies(worlds, newton_mods):
     """The model arrays that MuJoCo Warp's broadphase is compiled for by their leading size are one shared row
     (so a new world count compiles no new kernel), and the worlds fall, collide and are driven exactly as with
@@ -410,15 +426,7 @@ def test_shared_collision_rows_simulate_as_the_per_world_copies(worlds, newton_m
     for name in SHARED_COLLISION_FIELDS:
         assert getattr(worlds.solver.mjw_model, name).shape[0] == 1
         assert getattr(copies.solver.mjw_model, name).shape[0] == WORLDS
-    rng = np.random.default_rng(3)
-    q = np.tile(worlds.layout.rest_joint_q, (WORLDS, 1)).astype(np.float32)
-    q[:, 2] += 0.05  # dropped from 5 cm: the soles hit the floor
-    targets = q + np.concatenate([np.zeros((WORLDS, 7)), rng.normal(0.0, 0.4, (WORLDS, 69))], axis=1).astype(np.float32)
-    ends = []
-    for w in (worlds, copies):
-        control = w.model.control()
-        control.joint_target_q.assign(targets.reshape(-1))
-        ends.append(_run(w, _fresh_state(w, newton, q), control, 120).body_q.numpy())
+    _, ends = _dropped_and_driven((worlds, copies), newton, seed=3)
     assert np.abs(ends[0].reshape(WORLDS, 24, 7)[0] - ends[0].reshape(WORLDS, 24, 7)[1]).max() > 1e-3  # worlds differ
     np.testing.assert_array_equal(ends[0], ends[1])
 
@@ -454,15 +462,7 @@ def test_the_mass_matrix_is_factorised_densely_and_the_physics_is_that_of_the_sp
     dense_model, sparse_model = worlds.solver.mjw_model, sparse.solver.mjw_model
     assert [(t.size, t.adr.size) for t in dense_model.M_tiles] == [(75, 1)] and len(dense_model.qLD_updates) == 0
     assert sparse_model.M_tiles == () and len(sparse_model.qLD_updates) > 10
-    rng = np.random.default_rng(5)
-    q = np.tile(worlds.layout.rest_joint_q, (WORLDS, 1)).astype(np.float32)
-    q[:, 2] += 0.05
-    targets = q + np.concatenate([np.zeros((WORLDS, 7)), rng.normal(0.0, 0.4, (WORLDS, 69))], axis=1).astype(np.float32)
-    ends = []
-    for w in (worlds, sparse):
-        control = w.model.control()
-        control.joint_target_q.assign(targets.reshape(-1))
-        ends.append(_run(w, _fresh_state(w, newton, q), control, 120).body_q.numpy())
+    q, ends = _dropped_and_driven((worlds, sparse), newton, seed=5)
     start = _fresh_state(worlds, newton, q).body_q.numpy()
     assert np.abs(ends[0][:, :3] - start[:, :3]).max() > 0.01  # the bodies moved
     np.testing.assert_allclose(ends[0], ends[1], atol=1e-4)
