@@ -29,6 +29,7 @@ SolverMuJoCo compiles this into the file's ``contype="1" conaffinity="0"``-equiv
 from __future__ import annotations
 
 import contextlib
+import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,9 +57,13 @@ DEFAULT_SOLVER_OPTIONS = {"njmax": 256, "nconmax": 64}
 HUMANOID_COLLISION_GROUP = -1
 
 
+_MJW_LIMIT_LOCK = threading.Lock()  # refine may build worlds in a thread while another build runs
+
+
 @contextlib.contextmanager
 def dense_mass_factorization(block_dofs: int):
-    """While a solver is built, let MuJoCo Warp factorise mass-matrix blocks of up to ``block_dofs`` DoFs densely.
+    """While a solver is built, let MuJoCo Warp factorise mass-matrix blocks of up to ``block_dofs`` DoFs densely
+    (a ``block_dofs`` under MuJoCo Warp's own limit, e.g. 0, keeps that limit).
 
     MuJoCo Warp factorises each kinematic tree's block of the mass matrix with one tile Cholesky per world up to
     ``M_BLOCK_DENSE_MAX`` (64) DoFs, and beyond that by sparse LDL: one kernel launch per tree level, with atomic
@@ -67,20 +72,22 @@ def dense_mass_factorization(block_dofs: int):
     ``benchmarks/step_profile.py``). Both paths factorise the same matrix: 120 solver steps of 4 falling humanoids
     end within 2e-6 of each other (CPU). MuJoCo Warp reads the limit from its private ``types`` module when it lays
     out the model, so it is raised there for the build and put back after; where that attribute is missing (another
-    MuJoCo Warp) the build keeps MuJoCo Warp's own choice."""
+    MuJoCo Warp) the build keeps MuJoCo Warp's own choice. Builds under it take a lock, so that two at once (refine
+    builds worlds in a thread) neither read nor restore each other's limit."""
     try:
         from mujoco_warp._src import types as mjw_types
     except ImportError:
         mjw_types = None
-    old = getattr(mjw_types, "M_BLOCK_DENSE_MAX", None)
-    if old is None:
-        yield
-        return
-    mjw_types.M_BLOCK_DENSE_MAX = max(int(old), int(block_dofs))
-    try:
-        yield
-    finally:
-        mjw_types.M_BLOCK_DENSE_MAX = old
+    with _MJW_LIMIT_LOCK:
+        old = getattr(mjw_types, "M_BLOCK_DENSE_MAX", None)
+        if old is None:
+            yield
+            return
+        mjw_types.M_BLOCK_DENSE_MAX = max(int(old), int(block_dofs))
+        try:
+            yield
+        finally:
+            mjw_types.M_BLOCK_DENSE_MAX = old
 
 
 @dataclass(frozen=True)
@@ -405,8 +412,9 @@ def build_humanoid_worlds(
         # diverging kinematics; it maps bodies and DoFs correctly (tests/test_humanoid.py checks the
         # solver against eval_fk and against add_mjcf's depth-first model of the same file).
         warnings.filterwarnings("ignore", message="Joint order is not in depth-first topological order")
-        dofs = layout.joint_dof_count  # one tree per world: its block of the mass matrix
-        with dense_mass_factorization(dofs) if dense_mass_factor else contextlib.nullcontext():
+        # one tree per world, so its block of the mass matrix has all its DoFs; 0 keeps MuJoCo Warp's limit (but
+        # still takes the lock, so that no dense build in another thread changes it under this one)
+        with dense_mass_factorization(layout.joint_dof_count if dense_mass_factor else 0):
             solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
     if share_collision_rows:
         share_identical_collision_rows(solver, world_count)
