@@ -166,7 +166,8 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     import torch
     import warp as wp
 
-    env, reference = _refine_env.refine_env(motions[:min(worlds, len(motions))], policy, worlds, device)
+    reference = _refine_env.refine_reference(motions[:min(worlds, len(motions))], policy)
+    env = _refine_env.refine_env(reference, policy, worlds, device)
     n, b = env.world_count, env.body_count
     steps = int(reference.clip_length.max()) - 1
     start = np.arange(n) % reference.clip_count
@@ -201,7 +202,7 @@ def step_decomposition(motions, policy, device: str, worlds: int, units: int, si
     # the same zero-action stepping, but a world that fails (or reaches its clip's end) restarts at its clip's first
     # frame, as in training and the env benchmark, instead of going on simulating a fallen humanoid as refine does
     del env
-    env, _ = _refine_env.refine_env(motions[:min(worlds, len(motions))], policy, worlds, device, auto_reset=True)
+    env = _refine_env.refine_env(reference, policy, worlds, device, auto_reset=True)
     out["env_only_restarting_ms"] = timed(False, False, "env_only_restarting")
     out["solver_load"] = loads
     batches = max(1, -(-units // n))

@@ -66,7 +66,8 @@ def rollout_load(motions, policy, device: str, steps: int) -> dict:
     import numpy as np
     import torch
 
-    env, reference = _refine_env.refine_env(motions, policy, len(motions), device)
+    reference = _refine_env.refine_reference(motions, policy)
+    env = _refine_env.refine_env(reference, policy, len(motions), device)
     steps = max(1, min(int(steps), int(reference.clip_length.max()) - 1))
     start = np.arange(env.world_count) % reference.clip_count
     obs = env.start_clips(start)
