@@ -137,6 +137,11 @@ def profile_arm(args, policy, reference, options: dict, dense: bool) -> dict:
     return out
 
 
+def arm_label(arm: dict) -> str:
+    """An arm's solver options and mass factorisation, as table text."""
+    return f"{arm['options'] or '{}'} {'dense' if arm['dense_mass_factor'] else 'sparse'}"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--motions", nargs="+", required=True, help="motion files or folders (the training clips)")
@@ -178,8 +183,7 @@ def main(argv=None) -> int:
     arms = [profile_arm(args, policy, reference, options, dense) for options in args.options for dense in factors]
 
     modules = list(dict.fromkeys(m for arm in arms for m in arm["by_module"]))
-    header = ["GPU ms a step by module"] + [f"{arm['options'] or '{}'} {'dense' if arm['dense_mass_factor'] else 'sparse'}"
-                                             for arm in arms]
+    header = ["GPU ms a step by module"] + [arm_label(arm) for arm in arms]
     rows = [[m] + [arm["by_module"].get(m, 0.0) for arm in arms] for m in modules]
     rows += [["all GPU activity (profiled steps)"] + [arm["total_ms"] for arm in arms],
              ["ms a step, launched one by one"] + [arm["uncaptured_ms_per_step"] for arm in arms],
@@ -188,7 +192,7 @@ def main(argv=None) -> int:
     print(format_table(header, rows))
     for arm in arms:
         top = list(arm["by_kernel"].items())[: args.top]
-        print(f"\nlargest kernels, {arm['options'] or '{}'} {'dense' if arm['dense_mass_factor'] else 'sparse'}:")
+        print(f"\nlargest kernels, {arm_label(arm)}:")
         print(format_table(["kernel", "ms a step", "launches a step"],
                            [[k, v, arm["launches"][k]] for k, v in top]))
     payload = {"benchmark": "step_profile", **environment(args.device), "checkpoint": Path(checkpoint).name,

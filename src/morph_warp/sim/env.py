@@ -589,21 +589,23 @@ class ImitationEnv:
         """
         if actions is not None:
             self.actions.copy_(actions)
-        if self.device.is_cuda and not capture:
-            with self._on_stream():
-                self._step_device()
-                self._post_step_device()
-        elif self.device.is_cuda:
-            with self._on_stream():
+        if not self.device.is_cuda:
+            self._launch_step()
+            return self.obs, self.reward, self.done
+        with self._on_stream():
+            if not capture:
+                self._launch_step()
+            else:
                 if self._graph is None:
                     if self._steps % 2:
                         raise ValueError("CUDA graph capture needs an even number of solver steps per policy step")
                     with wp.ScopedCapture(device=self.device) as cap:
-                        self._step_device()
-                        self._post_step_device()
+                        self._launch_step()
                     self._graph = cap.graph
                 wp.capture_launch(self._graph)
-        else:
-            self._step_device()
-            self._post_step_device()
         return self.obs, self.reward, self.done
+
+    def _launch_step(self):
+        """The kernels of one policy step (``step`` replays them as a CUDA graph or launches them as they are)."""
+        self._step_device()
+        self._post_step_device()
