@@ -155,9 +155,9 @@ def main(argv=None) -> int:
                    "profiled (default 4)")
     p.add_argument("--options", nargs="+", type=solver_options, default=[{}],
                    help="SolverMuJoCo keyword arguments as JSON objects, one per arm (default: '{}', the policy's own)")
-    p.add_argument("--mass-factor", choices=("dense", "sparse", "both"), default="dense",
-                   help="the humanoid's mass matrix factorised densely (EnvConfig.dense_mass_factor, the default), by "
-                        "MuJoCo Warp's sparse LDL, or both: every --options arm under each (default dense)")
+    p.add_argument("--mass-factor", choices=("dense", "sparse", "both"), default="sparse",
+                   help="the humanoid's mass matrix factorised by MuJoCo Warp's sparse LDL (the default), densely "
+                        "(EnvConfig.dense_mass_factor), or both: every --options arm under each (default sparse)")
     p.add_argument("--top", type=int, default=15, help="kernels listed per arm (default 15)")
     p.add_argument("--name", default="step_profile", help="results file benchmarks/results/NAME.json")
     args = p.parse_args(argv)

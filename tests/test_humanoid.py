@@ -447,22 +447,22 @@ def test_contact_timeconst_sets_every_contact_shape_and_its_solref(worlds):
         build_humanoid_worlds(1, device="cpu", contact_timeconst_s=0.0)
 
 
-def test_the_mass_matrix_is_factorised_densely_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):
-    """By default the humanoid's 75-DoF block of the mass matrix is factorised by one tile Cholesky a world, not by
-    MuJoCo Warp's sparse LDL (one launch per tree level, its choice above 64 DoFs); MuJoCo Warp's limit is put back
-    after the build; and falling, driven worlds end 120 solver steps within float rounding of the sparse path's."""
+def test_the_mass_matrix_is_factorised_densely_on_request_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):
+    """By default the humanoid's 75-DoF block of the mass matrix is factorised by MuJoCo Warp's sparse LDL (one launch
+    per tree level, its choice above 64 DoFs); with dense_mass_factor by one tile Cholesky a world, and MuJoCo Warp's
+    limit is put back after the build; falling, driven worlds end 120 solver steps within float rounding of each other."""
     from mujoco_warp._src import types as mjw_types
 
     from morph_warp.sim.humanoid import build_humanoid_worlds
 
     _, newton = newton_mods
     limit = mjw_types.M_BLOCK_DENSE_MAX
-    sparse = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", dense_mass_factor=False)
+    dense = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", dense_mass_factor=True)
     assert mjw_types.M_BLOCK_DENSE_MAX == limit == 64
-    dense_model, sparse_model = worlds.solver.mjw_model, sparse.solver.mjw_model
+    dense_model, sparse_model = dense.solver.mjw_model, worlds.solver.mjw_model
     assert [(t.size, t.adr.size) for t in dense_model.M_tiles] == [(75, 1)] and len(dense_model.qLD_updates) == 0
     assert sparse_model.M_tiles == () and len(sparse_model.qLD_updates) > 10
-    q, ends = _dropped_and_driven((worlds, sparse), newton, seed=5)
+    q, ends = _dropped_and_driven((dense, worlds), newton, seed=5)
     start = _fresh_state(worlds, newton, q).body_q.numpy()
     assert np.abs(ends[0][:, :3] - start[:, :3]).max() > 0.01  # the bodies moved
     np.testing.assert_allclose(ends[0], ends[1], atol=1e-4)

@@ -370,7 +370,7 @@ def build_humanoid_worlds(
     velocity_targets: bool = False,
     share_collision_rows: bool = True,
     contact_timeconst_s: float | None = None,
-    dense_mass_factor: bool = True,
+    dense_mass_factor: bool = False,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -392,7 +392,8 @@ def build_humanoid_worlds(
             stiffness ke = 1 / t^2 and damping kd = 2 / t, which SolverMuJoCo turns into solref (t, 1); see
             ``EnvConfig.contact_timeconst_s``. None: Newton's shape defaults (ke 2500, kd 100: t = 0.02 s).
         dense_mass_factor: factorise the humanoid's mass matrix with one dense tile Cholesky instead of MuJoCo Warp's
-            sparse LDL (:func:`dense_mass_factorization`); the same physics, faster.
+            sparse LDL (:func:`dense_mass_factorization`); the same physics, faster on CPU, slower on an H100
+            (``EnvConfig.dense_mass_factor``).
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
