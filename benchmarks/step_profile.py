@@ -87,9 +87,11 @@ def group_timings(results, modules: dict[str, str], steps: int) -> dict:
             "launches": {k: launches[k] / n for k in per_step(by_kernel)}, "total_ms": sum(by_module.values()) / n}
 
 
-def profile_arm(args, policy, reference, options: dict, dense: bool) -> dict:
+def profile_arm(args, policy, reference, options: dict, dense: bool, block_dim: int | None = None) -> dict:
     """One arm: the timed graph steps, then the profiled ones (see the module docstring); ``dense``: the env's
-    ``dense_mass_factor``."""
+    ``dense_mass_factor``; ``block_dim``: threads a world's dense tile Cholesky launches with (MuJoCo Warp's
+    ``BlockDim.cholesky_factorize`` and ``cholesky_factorize_solve``, set on the built solver before the graph is
+    captured; None: the build's, ``sim.humanoid.DENSE_FACTOR_BLOCK_DIM``)."""
     import torch
     import warp as wp
 
@@ -98,6 +100,9 @@ def profile_arm(args, policy, reference, options: dict, dense: bool) -> dict:
     cfg = dataclasses.replace(with_solver_options(policy, options).env_config, world_count=args.worlds, seed=0,
                               auto_reset=True, dense_mass_factor=dense)
     env = ImitationEnv(reference, cfg, device=args.device)
+    if block_dim is not None:
+        dims = env.worlds.solver.mjw_model.block_dim
+        dims.cholesky_factorize = dims.cholesky_factorize_solve = int(block_dim)
     torch.manual_seed(0)
     obs = env.reset()
 
@@ -129,7 +134,7 @@ def profile_arm(args, policy, reference, options: dict, dense: bool) -> dict:
     sync()
     uncaptured_ms = (time.perf_counter() - t) / args.profile_steps * 1e3
     results = wp.timing_end()
-    out = {"options": options, "dense_mass_factor": dense, "graph_ms_per_step": graph_ms, "uncaptured_ms_per_step": uncaptured_ms,
+    out = {"options": options, "dense_mass_factor": dense, "cholesky_block_dim": block_dim, "graph_ms_per_step": graph_ms, "uncaptured_ms_per_step": uncaptured_ms,
            "world_steps_per_s": args.worlds / graph_ms * 1e3, "solver_load": load.summary(),
            **group_timings(results, kernel_modules(), args.profile_steps)}
     del env
@@ -139,7 +144,10 @@ def profile_arm(args, policy, reference, options: dict, dense: bool) -> dict:
 
 def arm_label(arm: dict) -> str:
     """An arm's solver options and mass factorisation, as table text."""
-    return f"{arm['options'] or '{}'} {'dense' if arm['dense_mass_factor'] else 'sparse'}"
+    factor = "sparse"
+    if arm["dense_mass_factor"]:
+        factor = "dense" if arm.get("cholesky_block_dim") is None else f"dense/{arm['cholesky_block_dim']}"
+    return f"{arm['options'] or '{}'} {factor}"
 
 
 def main(argv=None) -> int:
@@ -155,9 +163,12 @@ def main(argv=None) -> int:
                    "profiled (default 4)")
     p.add_argument("--options", nargs="+", type=solver_options, default=[{}],
                    help="SolverMuJoCo keyword arguments as JSON objects, one per arm (default: '{}', the policy's own)")
-    p.add_argument("--mass-factor", choices=("dense", "sparse", "both"), default="sparse",
-                   help="the humanoid's mass matrix factorised by MuJoCo Warp's sparse LDL (the default), densely "
-                        "(EnvConfig.dense_mass_factor), or both: every --options arm under each (default sparse)")
+    p.add_argument("--mass-factor", choices=("dense", "sparse", "both"), default="dense",
+                   help="the humanoid's mass matrix factorised densely (EnvConfig.dense_mass_factor, the default), by "
+                        "MuJoCo Warp's sparse LDL, or both: every --options arm under each (default dense)")
+    p.add_argument("--block-dims", nargs="+", type=int, default=[None], metavar="N",
+                   help="for the dense arms: threads a world's tile Cholesky launches with, one arm each "
+                        "(default: the build's, sim.humanoid.DENSE_FACTOR_BLOCK_DIM)")
     p.add_argument("--top", type=int, default=15, help="kernels listed per arm (default 15)")
     p.add_argument("--name", default="step_profile", help="results file benchmarks/results/NAME.json")
     args = p.parse_args(argv)
@@ -180,7 +191,8 @@ def main(argv=None) -> int:
     clips = load_motions(expand_inputs(args.motions), max_tilt_deg=policy.max_tilt_deg)  # as training prepares them
     reference = build_reference(clips, float(policy.env_config.control_hz))
     factors = {"dense": (True,), "sparse": (False,), "both": (False, True)}[args.mass_factor]
-    arms = [profile_arm(args, policy, reference, options, dense) for options in args.options for dense in factors]
+    arms = [profile_arm(args, policy, reference, options, dense, block_dim) for options in args.options
+            for dense in factors for block_dim in (args.block_dims if dense else [None])]
 
     modules = list(dict.fromkeys(m for arm in arms for m in arm["by_module"]))
     header = ["GPU ms a step by module"] + [arm_label(arm) for arm in arms]

@@ -188,6 +188,9 @@ def main() -> int:
     p.add_argument("--bf16", action="store_true",
                    help="also time training with the networks' layers in bfloat16 and in float32 side by side "
                         "(PPOConfig.bf16, set whatever the checkpoint has; CUDA only)")
+    p.add_argument("--mass-factor", choices=("checkpoint", "sparse", "dense"), default="checkpoint",
+                   help="the humanoid's mass matrix factorised as the checkpoint's env config says (the default), by "
+                        "MuJoCo Warp's sparse LDL, or densely (EnvConfig.dense_mass_factor)")
     p.add_argument("--name", default="train_breakdown", help="results file benchmarks/results/NAME.json")
     args = p.parse_args()
 
@@ -201,6 +204,9 @@ def main() -> int:
     torch.backends.cuda.matmul.allow_tf32 = True  # as training sets it (TrainConfig.tf32)
     checkpoint = args.checkpoint or bundled_checkpoint()
     policy = load_policy(checkpoint, device=args.device)
+    if args.mass_factor != "checkpoint":
+        env_config = dataclasses.replace(policy.env_config, dense_mass_factor=args.mass_factor == "dense")
+        policy = dataclasses.replace(policy, env_config=env_config)
 
     reference, vae = training_inputs(args, policy)
     train = run_train(args, policy, reference, vae, timed=False)
@@ -236,6 +242,7 @@ def main() -> int:
         print(f"training with bf16 networks / float32: {half['steps_per_s'] / full['steps_per_s']:.3f} "
               f"(PPO update {half['update_s']:.3f} s against {full['update_s']:.3f})")
     payload = {"benchmark": "train_breakdown", **environment(args.device), "checkpoint": Path(checkpoint).name,
+               "dense_mass_factor": policy.env_config.dense_mass_factor,
                "worlds": args.worlds, "iterations": args.iterations, "steps_per_iteration": steps,
                "clips": int(reference.clip_count), "train": train, "train_timed": timed, "env_only_random": env_only,
                "train_over_env_only": ratio, "train_over_env_step_under_policy": like, "train_fp32": full,

@@ -447,22 +447,41 @@ def test_contact_timeconst_sets_every_contact_shape_and_its_solref(worlds):
         build_humanoid_worlds(1, device="cpu", contact_timeconst_s=0.0)
 
 
-def test_the_mass_matrix_is_factorised_densely_on_request_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):
-    """By default the humanoid's 75-DoF block of the mass matrix is factorised by MuJoCo Warp's sparse LDL (one launch
-    per tree level, its choice above 64 DoFs); with dense_mass_factor by one tile Cholesky a world, and MuJoCo Warp's
-    limit is put back after the build; falling, driven worlds end 120 solver steps within float rounding of each other."""
+def test_the_mass_matrix_is_factorised_densely_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):
+    """By default the humanoid's 75-DoF block of the mass matrix is factorised by one tile Cholesky a world of
+    DENSE_FACTOR_BLOCK_DIM threads, not by MuJoCo Warp's sparse LDL (one launch per tree level, its choice above 64
+    DoFs); MuJoCo Warp's limit is put back after the build; and falling, driven worlds end 120 solver steps within
+    float rounding of the sparse path's."""
     from mujoco_warp._src import types as mjw_types
 
-    from morph_warp.sim.humanoid import build_humanoid_worlds
+    from morph_warp.sim.humanoid import DENSE_FACTOR_BLOCK_DIM, build_humanoid_worlds
 
     _, newton = newton_mods
     limit = mjw_types.M_BLOCK_DENSE_MAX
-    dense = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", dense_mass_factor=True)
+    sparse = build_humanoid_worlds(WORLDS, device="cpu", gains="phc", dense_mass_factor=False)
     assert mjw_types.M_BLOCK_DENSE_MAX == limit == 64
-    dense_model, sparse_model = dense.solver.mjw_model, worlds.solver.mjw_model
+    dense_model, sparse_model = worlds.solver.mjw_model, sparse.solver.mjw_model
+    dims = dense_model.block_dim
+    assert dims.cholesky_factorize == dims.cholesky_factorize_solve == DENSE_FACTOR_BLOCK_DIM
+    assert sparse_model.block_dim.cholesky_factorize_solve == mjw_types.BlockDim().cholesky_factorize_solve
     assert [(t.size, t.adr.size) for t in dense_model.M_tiles] == [(75, 1)] and len(dense_model.qLD_updates) == 0
     assert sparse_model.M_tiles == () and len(sparse_model.qLD_updates) > 10
-    q, ends = _dropped_and_driven((dense, worlds), newton, seed=5)
+    q, ends = _dropped_and_driven((worlds, sparse), newton, seed=5)
     start = _fresh_state(worlds, newton, q).body_q.numpy()
     assert np.abs(ends[0][:, :3] - start[:, :3]).max() > 0.01  # the bodies moved
     np.testing.assert_allclose(ends[0], ends[1], atol=1e-4)
+
+
+def test_on_cuda_the_dense_factorisation_simulates_as_the_sparse_one(newton_mods):
+    """The dense tile Cholesky at DENSE_FACTOR_BLOCK_DIM threads, as training and refine run it on a GPU: falling,
+    driven worlds end 120 solver steps as MuJoCo Warp's sparse LDL ends them, within float rounding."""
+    wp, newton = newton_mods
+    if not wp.is_cuda_available():
+        pytest.skip("needs CUDA")
+    from morph_warp.sim.humanoid import build_humanoid_worlds
+
+    dense, sparse = (build_humanoid_worlds(WORLDS, device="cuda", gains="phc", dense_mass_factor=d) for d in (True, False))
+    q, ends = _dropped_and_driven((dense, sparse), newton, seed=5)
+    start = _fresh_state(sparse, newton, q).body_q.numpy()
+    assert np.abs(ends[1][:, :3] - start[:, :3]).max() > 0.01
+    np.testing.assert_allclose(ends[0], ends[1], atol=1e-3)

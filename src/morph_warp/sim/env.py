@@ -178,13 +178,14 @@ class EnvConfig:
     H100), it accepted 180 of the 200 at 1.4 mm: that policy is the bundled one, whose saved config refine uses
     (see benchmarks/RESULTS.md)"""
 
-    dense_mass_factor: bool = False
+    dense_mass_factor: bool = True
     """factorise the humanoid's mass matrix (one kinematic tree of 75 DoFs) with one dense tile Cholesky a world
-    instead of MuJoCo Warp's sparse LDL, which it uses for trees over 64 DoFs (``sim.humanoid.dense_mass_factorization``).
-    The same physics up to float rounding (which, as the GPU's own, moves borderline clips: on the 14 shared clips the
-    bundled policy accepts 7 with it and 6 without, on CPU, ``benchmarks/mass_factor.py``). On CPU it makes refine's
-    simulation 1.12x faster, but on an H100 at 16,384 worlds it makes an env step 1.51x slower (138.7 ms against
-    91.7 ms, ``benchmarks/step_profile.py``), so it is off by default"""
+    (``sim.humanoid.DENSE_FACTOR_BLOCK_DIM`` threads) instead of MuJoCo Warp's sparse LDL, which it uses for trees over
+    64 DoFs (``sim.humanoid.dense_mass_factorization``). The same physics up to float rounding (which, as the GPU's
+    own, moves borderline clips: on the 14 shared clips the bundled policy accepts 7 with it and 6 without, on CPU,
+    ``benchmarks/mass_factor.py``), so checkpoints saved before the field existed take it too. Measured: refine's
+    simulation 1.12x faster on CPU; on an H100 at 16,384 worlds an env step 1.28x and a training iteration 1.19x
+    faster (benchmarks/RESULTS.md). False for side-by-side benchmarks"""
 
     @property
     def solver_steps_per_control(self) -> int:

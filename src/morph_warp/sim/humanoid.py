@@ -57,6 +57,10 @@ DEFAULT_SOLVER_OPTIONS = {"njmax": 256, "nconmax": 64}
 HUMANOID_COLLISION_GROUP = -1
 
 
+DENSE_FACTOR_BLOCK_DIM = 64
+"""threads a world's dense tile Cholesky of the mass matrix launches with. MuJoCo Warp's own 32 made an env step 1.51x
+slower than the sparse path on an H100 at 16,384 worlds; 64 made it 1.28x faster (128: 1.09x, 256: 1.21x;
+``benchmarks/step_profile.py --block-dims``, benchmarks/RESULTS.md)"""
 _MJW_LIMIT_LOCK = threading.Lock()  # refine may build worlds in a thread while another build runs
 
 
@@ -370,7 +374,7 @@ def build_humanoid_worlds(
     velocity_targets: bool = False,
     share_collision_rows: bool = True,
     contact_timeconst_s: float | None = None,
-    dense_mass_factor: bool = False,
+    dense_mass_factor: bool = True,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -417,6 +421,9 @@ def build_humanoid_worlds(
         # still takes the lock, so that no dense build in another thread changes it under this one)
         with dense_mass_factorization(layout.joint_dof_count if dense_mass_factor else 0):
             solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
+    if dense_mass_factor:  # read at each launch (and so at graph capture), not at the build
+        dims = solver.mjw_model.block_dim
+        dims.cholesky_factorize = dims.cholesky_factorize_solve = DENSE_FACTOR_BLOCK_DIM
     if share_collision_rows:
         share_identical_collision_rows(solver, world_count)
     state_0, state_1 = model.state(), model.state()
