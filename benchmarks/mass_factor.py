@@ -19,18 +19,13 @@ On a GPU ``benchmarks/step_profile.py`` shows where an env step's time goes by k
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _report  # noqa: E402
+from _mass_factor_choice import with_mass_factor  # noqa: E402
 from solver_tolerance import refine_arm, refined_metric  # noqa: E402
-
-
-def with_mass_factor(policy, dense: bool):
-    """A copy of ``policy`` whose env config factorises the mass matrix densely (True) or by sparse LDL (False)."""
-    return dataclasses.replace(policy, env_config=dataclasses.replace(policy.env_config, dense_mass_factor=bool(dense)))
 
 
 def main(argv=None) -> int:

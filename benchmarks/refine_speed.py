@@ -27,6 +27,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 import _refine_env  # noqa: E402
+from _mass_factor_choice import add_mass_factor_flag, chosen_mass_factor  # noqa: E402
 import _report  # noqa: E402
 import _solver_load  # noqa: E402
 
@@ -59,6 +60,7 @@ def main(argv=None) -> int:
                     help="refine's --retry-mode; 'both' times a call with sequential tries, then one with parallel "
                          "tries, and prints them side by side (the table and the file's other fields are the second "
                          "call's; default: refine's default, pipeline.retry.DEFAULT_RETRY_MODE)")
+    add_mass_factor_flag(ap)
     ap.add_argument("--name", default="refine_speed", help="results file benchmarks/results/NAME.json")
     ap.add_argument("--decompose", action=argparse.BooleanOptionalAction, default=True,
                     help="after the timed call, step an env of the same world count for the same number of steps four "
@@ -81,7 +83,7 @@ def main(argv=None) -> int:
     retries = DEFAULT_RETRIES if args.retries is None else args.retries
     mode = DEFAULT_RETRY_MODE if args.retry_mode is None else args.retry_mode
     modes = ("sequential", "parallel") if mode == "both" else (mode,)
-    policy = load_policy(args.checkpoint, device=args.device)
+    policy = chosen_mass_factor(load_policy(args.checkpoint, device=args.device), args.mass_factor)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         generate_set(SetConfig(out=Path(tmp), count=args.count, seconds=args.seconds, artifacts="random"),
@@ -147,7 +149,7 @@ def main(argv=None) -> int:
         "chunk_overlap_s": args.chunk_overlap_seconds, "units": result.stats["units"], "worlds": result.stats["worlds"], "generate_s": gen_s, "timings_s": dict(tm, whole_call_s=wall),
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
         "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition,
-        "prebuild_worlds": args.prebuild_worlds, "calls": calls, "retries": retries, "retry_mode": mode,
+        "prebuild_worlds": args.prebuild_worlds, "dense_mass_factor": policy.env_config.dense_mass_factor, "calls": calls, "retries": retries, "retry_mode": mode,
         "retried_clips": result.stats.get("retried_clips"), "retry_accepted": result.stats.get("retry_accepted")})
     return 0
 

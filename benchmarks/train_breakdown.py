@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _mass_factor_choice import add_mass_factor_flag, chosen_mass_factor  # noqa: E402
 from _report import environment, format_table, write_result  # noqa: E402
 from _solver_load import SolverLoad  # noqa: E402
 from env_throughput import bench_env, rows_and_iterations  # noqa: E402
@@ -188,9 +189,7 @@ def main() -> int:
     p.add_argument("--bf16", action="store_true",
                    help="also time training with the networks' layers in bfloat16 and in float32 side by side "
                         "(PPOConfig.bf16, set whatever the checkpoint has; CUDA only)")
-    p.add_argument("--mass-factor", choices=("checkpoint", "sparse", "dense"), default="checkpoint",
-                   help="the humanoid's mass matrix factorised as the checkpoint's env config says (the default), by "
-                        "MuJoCo Warp's sparse LDL, or densely (EnvConfig.dense_mass_factor)")
+    add_mass_factor_flag(p)
     p.add_argument("--name", default="train_breakdown", help="results file benchmarks/results/NAME.json")
     args = p.parse_args()
 
@@ -204,9 +203,7 @@ def main() -> int:
     torch.backends.cuda.matmul.allow_tf32 = True  # as training sets it (TrainConfig.tf32)
     checkpoint = args.checkpoint or bundled_checkpoint()
     policy = load_policy(checkpoint, device=args.device)
-    if args.mass_factor != "checkpoint":
-        env_config = dataclasses.replace(policy.env_config, dense_mass_factor=args.mass_factor == "dense")
-        policy = dataclasses.replace(policy, env_config=env_config)
+    policy = chosen_mass_factor(policy, args.mass_factor)
 
     reference, vae = training_inputs(args, policy)
     train = run_train(args, policy, reference, vae, timed=False)

@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import _mass_factor_choice  # noqa: E402
 import mass_factor  # noqa: E402
 
 
@@ -25,3 +26,22 @@ def test_both_factorisations_refine_the_clips_and_the_sparse_one_is_the_baseline
     assert set(sparse["per_clip"]) == set(dense["per_clip"]) and dense["load"]["steps"] == 6
     # float rounding apart, the same physics: the refined body origins stay within a few cm on this short clip
     assert all(c["drift_mm"] < 50.0 for c in dense["per_clip"].values())
+
+
+def test_the_mass_factor_flag_keeps_or_sets_the_checkpoint_s_factorisation(tiny_checkpoint):
+    import argparse
+
+    import pytest
+
+    from morph_warp.pipeline.policy import load_policy
+
+    policy = load_policy(tiny_checkpoint)
+    parser = argparse.ArgumentParser()
+    _mass_factor_choice.add_mass_factor_flag(parser)
+    assert parser.parse_args([]).mass_factor == "checkpoint"
+    assert _mass_factor_choice.chosen_mass_factor(policy, "checkpoint") is policy
+    for choice, dense in (("sparse", False), ("dense", True)):
+        chosen = _mass_factor_choice.chosen_mass_factor(policy, choice)
+        assert chosen.env_config.dense_mass_factor is dense and chosen.actor_critic is policy.actor_critic
+    with pytest.raises(ValueError, match="mass factor"):
+        _mass_factor_choice.chosen_mass_factor(policy, "banded")
