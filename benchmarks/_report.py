@@ -33,15 +33,24 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def _git_commit() -> str | None:
+def _git(args: list[str], cwd: Path) -> str | None:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-                             capture_output=True, text=True, timeout=10)
+        out = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
-    if out.returncode != 0:
-        return None
-    return out.stdout.strip() or None
+    return out.stdout if out.returncode == 0 else None
+
+
+def git_state(cwd: Path = Path(__file__).resolve().parent, listed: int = 20) -> dict:
+    """``git_commit``: HEAD of the repository holding ``cwd`` (None outside one); ``git_modified``: the tracked files
+    that differ from it (at most ``listed`` names, then "... and N more"). A copy of the tree whose repository metadata
+    lags the files (as on the GPU machine, whose copy keeps the session's first HEAD) shows as a list here."""
+    head = _git(["rev-parse", "HEAD"], cwd)
+    status = _git(["status", "--porcelain", "--untracked-files=no"], cwd) if head else None
+    modified = sorted(line[3:].strip() for line in (status or "").splitlines() if line.strip())
+    if len(modified) > listed:
+        modified = modified[:listed] + [f"... and {len(modified) - listed} more"]
+    return {"git_commit": head.strip() if head and head.strip() else None, "git_modified": modified}
 
 
 def card_name(device: str) -> str:
@@ -54,7 +63,7 @@ def card_name(device: str) -> str:
 
 
 def environment(device: str) -> dict:
-    """Card, CPU, package versions, Python, command line, UTC date and git commit of this run."""
+    """Card, CPU, package versions, Python, command line, UTC date, git commit and modified files of this run."""
     return {
         "card": card_name(device),
         "cpu": _cpu_model(),
@@ -62,7 +71,7 @@ def environment(device: str) -> dict:
         "python": platform.python_version(),
         "command": shlex.join(["python", *sys.argv]),
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "git_commit": _git_commit(),
+        **git_state(),
     }
 
 
