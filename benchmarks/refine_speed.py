@@ -127,6 +127,8 @@ def main(argv=None) -> int:
           f"{result.stats['worlds']} worlds (batch {args.batch}), {_report.card_name(args.device)}")
     print(_report.format_table(["stage", "seconds", "x real time"],
                                [[name, s, f"{motion_s / s:,.0f}" if s > 0 else "-"] for name, s in rows]))
+    print(f"per-clip work of the host stages, summed over clips ({host}): prepare {tm['prepare_compute_s']:.2f} s, "
+          f"input metrics {tm['input_metrics_compute_s']:.2f} s, selection and metrics {tm['metrics_compute_s']:.2f} s")
     sim_factor, total_factor = motion_s / tm["simulate_s"], motion_s / wall
     print(f"simulation {sim_factor:,.0f}x real time, whole call {total_factor:,.0f}x "
           f"(target >= {TARGET_FACTOR:,.0f}x); IFR {summary.get('ifr')}")

@@ -100,6 +100,23 @@ def test_a_submitted_map_works_while_the_caller_does_and_keeps_order():
         assert pending.result() == [9, 16]
 
 
+def test_a_timed_map_sums_the_seconds_of_its_calls_wherever_they_ran():
+    """``ClipPool.timed_map``: the results of :meth:`map` and the calls' own seconds summed (4 x 0.3 s of sleep),
+    in worker processes and in this one; refine reports it per host stage beside the stage's wall time."""
+    for workers in (2, 1):
+        with clip_workers.ClipPool(workers) as pool:
+            results, compute_s = pool.timed_map(_slow_square, [(i,) for i in range(4)])
+        assert results == [0, 1, 4, 9] and 1.2 <= compute_s < 2.0
+
+
+def test_refine_reports_the_host_stages_work_beside_their_wall_time(refined_both):
+    for result in refined_both[:2]:
+        t = result.timings
+        assert t["prepare_compute_s"] > 0 and t["input_metrics_compute_s"] > 0 and t["metrics_compute_s"] > 0
+    here = refined_both[0].timings  # in this process the work is inside the stage's wall time
+    assert here["prepare_compute_s"] <= here["prepare_s"] and here["metrics_compute_s"] <= here["metrics_s"]
+
+
 def _slow_square(x):
     import time
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import time
 
 AUTO_MIN_CLIPS = 256
 """with ``workers=None``, fewer clips than this run in this process (worker start-up would dominate)"""
@@ -80,6 +81,12 @@ class ClipPool:
         """
         return self.submit(fn, items).result(progress)
 
+    def timed_map(self, fn, items, progress=None) -> tuple[list, float]:
+        """:meth:`map` and the seconds its calls of ``fn`` took, summed over the items in whichever process ran them
+        (``PendingMap.compute_s``): beside the stage's wall time it tells the work from the pool's overhead."""
+        pending = self.submit(fn, items)
+        return pending.result(progress), pending.compute_s
+
     def submit(self, fn, items) -> "PendingMap":
         """:meth:`map` started now and collected later with ``PendingMap.result``: with worker processes they work
         on it meanwhile (refine computes the input metrics while this process simulates); without, it runs in
@@ -96,6 +103,9 @@ class PendingMap:
 
     def __init__(self, fn, items, results, workers: int):
         self._fn, self._items, self._results, self._workers = fn, items, results, workers
+        self.compute_s = 0.0
+        """after :meth:`result`: the seconds the calls of ``fn`` took, summed over the items (wall seconds of each
+        call in the process that ran it; without worker processes, in this one)"""
 
     def result(self, progress=None) -> list:
         """The results in order (blocking until the last); ``progress()`` is called once per item collected."""
@@ -103,7 +113,9 @@ class PendingMap:
         out = []
         if self._results is None:
             for item in self._items:
-                out.append(self._fn(*item))
+                result, seconds = _call((self._fn, item))
+                out.append(result)
+                self.compute_s += seconds
                 tick()
             return out
         from concurrent.futures.process import BrokenProcessPool
@@ -111,8 +123,9 @@ class PendingMap:
         from morph_warp.errors import InputError
 
         try:
-            for result in self._results:
+            for result, seconds in self._results:
                 out.append(result)
+                self.compute_s += seconds
                 tick()
         except BrokenProcessPool:
             raise InputError("--workers", f"a worker process of {self._workers} died (killed for memory?); "
@@ -133,5 +146,8 @@ def _init_worker() -> None:
 
 
 def _call(job):
+    """(``fn(*item)``, its wall seconds) for ``job`` = (fn, item)."""
     fn, item = job
-    return fn(*item)
+    t = time.perf_counter()
+    result = fn(*item)
+    return result, time.perf_counter() - t

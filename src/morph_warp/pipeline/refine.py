@@ -97,7 +97,9 @@ class RefineResult:
         tau_m: the imitation-selection threshold used (metres).
         control_hz: the policy rate (Hz).
         timings: wall seconds of ``prepare_s``, ``env_build_s``, ``simulate_s``, ``input_metrics_wait_s`` (waiting for
-            the input metrics after the simulation), ``metrics_s`` (selection), ``total_s``.
+            the input metrics after the simulation), ``metrics_s`` (selection), ``total_s``; and the per-clip work of
+            the host stages summed over clips, wherever it ran: ``prepare_compute_s``, ``input_metrics_compute_s``,
+            ``metrics_compute_s`` (over the worker count, the stage's wall time if the pool cost nothing).
         settings: run settings (checkpoint, device, batch, worlds, chunking, seed...) for the output file's metadata.
         stats: simulation sizes: ``worlds`` (parallel worlds of the env that ran), ``units`` (clips and
             chunks simulated), ``chunked_clips`` (clips cut into chunks), ``trajectory_frames`` (most
@@ -620,8 +622,8 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     with clip_workers.ClipPool(procs) as pool, concurrent.futures.ThreadPoolExecutor(1) as builder:
         t0 = time.perf_counter()
         pending_worlds = None if prebuilt_n is None else builder.submit(simulation_humanoid_worlds, policy, device, prebuilt_n)
-        done = pool.map(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions],
-                        lambda: report("prepare", 1))
+        done, prepare_compute_s = pool.timed_map(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions],
+                                                 lambda: report("prepare", 1))
         prepared, parts = ([d[i] for d in done] for i in range(2))
         # needed only for selection: with worker processes they compute while this process simulates
         pending_before = pool.submit(input_metrics, [(m, metrics_on) for m in motions])
@@ -657,14 +659,14 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         before = pending_before.result()
         t2b = time.perf_counter()
         if extra_moves is None:
-            clips = pool.map(
+            clips, select_compute_s = pool.timed_map(
                 select_clip, [(m, pre, sim, control_hz, tau_m, mb, metrics_on) for m, pre, sim, mb in zip(motions, prepared, simulated, before)],
                 lambda: report("select", 1))
         else:
             n = len(motions)
             placed = [simulated[i::n] for i in range(n)]  # clip i's placements: i, n + i, 2 n + i, ...
             simulated_s = float(sum(s.body_q.shape[0] for s in simulated)) / control_hz
-            chosen = pool.map(
+            chosen, select_compute_s = pool.timed_map(
                 retry.select_first_accepted,
                 [(m, pre, sims, moves, control_hz, tau_m, mb, metrics_on)
                  for m, pre, sims, moves, mb in zip(motions, prepared, placed, extra_moves, before)],
@@ -673,7 +675,11 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     t3 = time.perf_counter()
     timings = {"prepare_s": t1 - t0, "worlds_wait_s": t1b - t1, "env_build_s": sim_info["env_build_s"],
                "simulate_s": sim_info["simulate_s"],
-               "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0}
+               "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0,
+               # the per-clip work of the host stages, summed over clips: beside the wall times above (and the
+               # worker count) it separates the work from the pool's overhead (pickling, transfer, waiting)
+               "prepare_compute_s": prepare_compute_s, "input_metrics_compute_s": pending_before.compute_s,
+               "metrics_compute_s": select_compute_s}
     chunked = len({u.clip % len(motions) for u in units if u.length < reference.clip_length[u.clip]})  # placements: one clip
     stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
              "prebuilt_worlds": prebuilt_count,
