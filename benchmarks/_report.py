@@ -45,12 +45,12 @@ def git_state(cwd: Path = Path(__file__).resolve().parent, listed: int = 20) -> 
     """``git_commit``: HEAD of the repository holding ``cwd`` (None outside one); ``git_modified``: the tracked files
     that differ from it (at most ``listed`` names, then "... and N more"). A copy of the tree whose repository metadata
     lags the files (as on the GPU machine, whose copy keeps the session's first HEAD) shows as a list here."""
-    head = _git(["rev-parse", "HEAD"], cwd)
+    head = (_git(["rev-parse", "HEAD"], cwd) or "").strip() or None
     status = _git(["status", "--porcelain", "--untracked-files=no"], cwd) if head else None
     modified = sorted(line[3:].strip() for line in (status or "").splitlines() if line.strip())
     if len(modified) > listed:
         modified = modified[:listed] + [f"... and {len(modified) - listed} more"]
-    return {"git_commit": head.strip() if head and head.strip() else None, "git_modified": modified}
+    return {"git_commit": head, "git_modified": modified}
 
 
 def card_name(device: str) -> str:

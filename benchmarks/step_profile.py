@@ -96,13 +96,13 @@ def profile_arm(args, policy, reference, options: dict, dense: bool, block_dim: 
     import warp as wp
 
     from morph_warp.sim.env import ImitationEnv
+    from morph_warp.sim.humanoid import set_dense_factor_threads
 
     cfg = dataclasses.replace(with_solver_options(policy, options).env_config, world_count=args.worlds, seed=0,
                               auto_reset=True, dense_mass_factor=dense)
     env = ImitationEnv(reference, cfg, device=args.device)
     if block_dim is not None:
-        dims = env.worlds.solver.mjw_model.block_dim
-        dims.cholesky_factorize = dims.cholesky_factorize_solve = int(block_dim)
+        set_dense_factor_threads(env.worlds.solver, block_dim)
     torch.manual_seed(0)
     obs = env.reset()
 

@@ -94,6 +94,14 @@ def dense_mass_factorization(block_dofs: int):
             mjw_types.M_BLOCK_DENSE_MAX = old
 
 
+def set_dense_factor_threads(solver, threads: int) -> None:
+    """Launch ``solver``'s dense tile Cholesky of the mass matrix (factorisation, and factorisation with solve) with
+    ``threads`` threads a world (MuJoCo Warp's ``BlockDim`` of the built model). MuJoCo Warp reads it at each launch,
+    so it takes effect from the next step, and in a CUDA graph from its capture."""
+    dims = solver.mjw_model.block_dim
+    dims.cholesky_factorize = dims.cholesky_factorize_solve = int(threads)
+
+
 @dataclass(frozen=True)
 class HumanoidLayout:
     """Where one humanoid lives in a Newton model and what its joints are.
@@ -396,8 +404,8 @@ def build_humanoid_worlds(
             stiffness ke = 1 / t^2 and damping kd = 2 / t, which SolverMuJoCo turns into solref (t, 1); see
             ``EnvConfig.contact_timeconst_s``. None: Newton's shape defaults (ke 2500, kd 100: t = 0.02 s).
         dense_mass_factor: factorise the humanoid's mass matrix with one dense tile Cholesky instead of MuJoCo Warp's
-            sparse LDL (:func:`dense_mass_factorization`); the same physics, faster on CPU, slower on an H100
-            (``EnvConfig.dense_mass_factor``).
+            sparse LDL (:func:`dense_mass_factorization`, launched with :data:`DENSE_FACTOR_BLOCK_DIM` threads a
+            world); the same physics, faster on CPU and on an H100 (``EnvConfig.dense_mass_factor``).
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -421,9 +429,8 @@ def build_humanoid_worlds(
         # still takes the lock, so that no dense build in another thread changes it under this one)
         with dense_mass_factorization(layout.joint_dof_count if dense_mass_factor else 0):
             solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})})
-    if dense_mass_factor:  # read at each launch (and so at graph capture), not at the build
-        dims = solver.mjw_model.block_dim
-        dims.cholesky_factorize = dims.cholesky_factorize_solve = DENSE_FACTOR_BLOCK_DIM
+    if dense_mass_factor:
+        set_dense_factor_threads(solver, DENSE_FACTOR_BLOCK_DIM)
     if share_collision_rows:
         share_identical_collision_rows(solver, world_count)
     state_0, state_1 = model.state(), model.state()
