@@ -49,10 +49,10 @@ def main(argv=None) -> int:
                          "parallel (give --batch >= the chunk count) and take fewer sequential steps. On an H100, 3 s chunks in 5,000 worlds "
                          "simulated no faster than whole clips in 1,000 (RESULTS.md)")
     ap.add_argument("--chunk-overlap-seconds", type=float, default=2.0, help="refine's --chunk-overlap-seconds (default 2)")
-    ap.add_argument("--prebuild-worlds", choices=("off", "on", "both"), default="off",
-                    help="refine_motions(prebuild_worlds=): build the env's humanoid worlds in a thread during the "
-                         "prepare stage; 'both' times a call without, then one with, and prints them side by side "
-                         "(the table and the file's other fields are the second call's; default off)")
+    ap.add_argument("--prebuild-worlds", choices=("default", "off", "on", "both"), default="default",
+                    help="refine_motions(prebuild_worlds=): build the env's humanoid worlds while the worker "
+                         "processes start and prepare the clips; 'both' times a call without, then one with, and prints them side by side "
+                         "(the table and the file's other fields are the second call's; default: refine's, on with CUDA)")
     ap.add_argument("--retries", type=int, default=None,
                     help="refine's --retries: more tries of the rejected clips, moved along the floor, inside the timed "
                          "call (default: refine's default, pipeline.retry.DEFAULT_RETRIES)")
@@ -98,20 +98,21 @@ def main(argv=None) -> int:
         warm_worlds = args.batch if chunked else min(args.batch, per_clip * len(motions))
         refine_motions(motions[:8], policy, device=args.device, batch=8, world_count=warm_worlds)
     calls = {}
-    labels = {False: "worlds built in the env", True: "prebuilt during prepare"}
-    for prebuild in {"off": (False,), "on": (True,), "both": (False, True)}[args.prebuild_worlds]:
+    labels = {None: "refine's default (prebuilt on CUDA)", False: "worlds built in the env", True: "prebuilt during prepare"}
+    keys_by_setting = {None: "default", False: "off", True: "on"}
+    for prebuild in {"default": (None,), "off": (False,), "on": (True,), "both": (False, True)}[args.prebuild_worlds]:
         for each in modes:
             t0 = time.perf_counter()
             result = refine_with_retries(motions, policy, retries=retries, device=args.device, batch=args.batch,
                                          workers=args.refine_workers, chunk_s=args.chunk_seconds,
                                          chunk_overlap_s=args.chunk_overlap_seconds, prebuild_worlds=prebuild, mode=each)
             wall = time.perf_counter() - t0
-            key = (("on" if prebuild else "off") if len(modes) == 1 else each)
+            key = keys_by_setting[prebuild] if len(modes) == 1 else each
             calls[key] = dict(result.timings, whole_call_s=wall, prebuilt_worlds=result.stats["prebuilt_worlds"],
                               accepted=result.summary()["accepted"], worlds=result.stats["worlds"],
                               label=labels[prebuild] if len(modes) == 1 else f"{each} tries")
     if len(calls) > 1:
-        keys = ["prepare_s", "worlds_wait_s", "env_build_s", "simulate_s", "input_metrics_wait_s", "metrics_s",
+        keys = ["prepare_s", "prebuild_s", "env_build_s", "simulate_s", "input_metrics_wait_s", "metrics_s",
                 "whole_call_s", "worlds", "accepted"]
         print(_report.format_table(["stage (s)"] + [c["label"] for c in calls.values()],
                                    [[k] + [c[k] for c in calls.values()] for k in keys]))
@@ -119,7 +120,7 @@ def main(argv=None) -> int:
     summary = result.summary()
     workers = result.stats["workers"]
     host = f"{workers} process" + ("es" if workers > 1 else "")
-    rows = [(f"prepare ({host})", tm["prepare_s"]), ("humanoid worlds, waited for after prepare", tm["worlds_wait_s"]),
+    rows = [(f"prepare ({host})", tm["prepare_s"]), ("  of which humanoid worlds prebuilt (--prebuild-worlds)", tm["prebuild_s"]),
             ("env build", tm["env_build_s"]), ("simulate", tm["simulate_s"]),
             ("input metrics, waited for after simulate", tm["input_metrics_wait_s"]),
             (f"metrics + selection ({host})", tm["metrics_s"]), ("whole refine call", wall)]

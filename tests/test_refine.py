@@ -485,8 +485,8 @@ def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
 
 
 def test_prebuilt_humanoid_worlds_give_the_same_refine(files, monkeypatch):
-    """``prebuild_worlds``: with at least ``batch`` clips the env's humanoid worlds are built in a thread during the
-    prepare stage and used by the env; the refined motions equal those of a run that builds them in the env. With
+    """``prebuild_worlds``: with at least ``batch`` clips the env's humanoid worlds are built while the clips are
+    prepared and used by the env; the refined motions equal those of a run that builds them in the env. With
     fewer clips than the batch the world count is not known beforehand, so nothing is prebuilt."""
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.refine import refine_motions
@@ -503,7 +503,7 @@ def test_prebuilt_humanoid_worlds_give_the_same_refine(files, monkeypatch):
     pre = refine_motions(clips, policy, device="cpu", batch=3, workers=1, prebuild_worlds=True)
     assert plain.stats["prebuilt_worlds"] == 0 and pre.stats["prebuilt_worlds"] == 3
     assert builds == [3, 3]  # one build a run: the prebuilt worlds are the env's
-    assert pre.timings["worlds_wait_s"] >= 0
+    assert pre.timings["prebuild_s"] > 0 and plain.timings["prebuild_s"] == 0
     for a, b in zip(plain.simulated, pre.simulated):
         np.testing.assert_array_equal(a.body_q, b.body_q)
     assert [c.accepted for c in plain.clips] == [c.accepted for c in pre.clips]

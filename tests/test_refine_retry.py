@@ -112,6 +112,31 @@ def test_retries_try_every_rejected_clip_and_keep_the_first_pass_when_none_is_ac
     assert none.stats["retried_clips"] == [] and retry_summary(none) is None
 
 
+def test_the_tries_run_in_the_first_pass_pool_with_its_input_metrics(policy, monkeypatch):
+    """With worker processes the first pass and its tries share one pool (a try starts no processes of its own) and
+    a try takes the first pass's input metrics instead of computing them for the moved copy: the same results as in
+    one process."""
+    from morph_warp.pipeline import clip_workers
+    from morph_warp.pipeline.refine import refine_motions
+    from morph_warp.pipeline.retry import refine_with_retries
+
+    clip = _sample(40)
+    one = refine_with_retries([clip, clip], policy, retries=1, device="cpu", workers=1, tau_m=1e-4)
+    entered = []
+    real_enter = clip_workers.ClipPool.__enter__
+    monkeypatch.setattr(clip_workers.ClipPool, "__enter__", lambda pool: entered.append(pool.workers) or real_enter(pool))
+    two = refine_with_retries([clip, clip], policy, retries=1, device="cpu", workers=2, tau_m=1e-4)
+    assert entered == [2] and two.stats["retried_clips"] == [2]
+    for a, b in zip(one.clips, two.clips):
+        assert np.array_equal(a.refined_joints, b.refined_joints) and a.metrics_before == b.metrics_before
+    # given input metrics are kept as they are, and none are computed
+    given = [{"penetrate_mm": 1.0}]
+    kept = refine_motions([clip], policy, device="cpu", workers=1, tau_m=1e-4, metrics_before=given)
+    assert kept.clips[0].metrics_before is given[0] and kept.timings["input_metrics_compute_s"] == 0.0
+    with pytest.raises(ValueError, match="metrics_before"):
+        refine_motions([clip], policy, device="cpu", workers=1, metrics_before=[])
+
+
 def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsys, tiny_checkpoint):
     out = io.StringIO()
     with contextlib.redirect_stdout(out):  # the tiny policy fails the sample within a few steps: short passes

@@ -32,7 +32,7 @@ On CUDA that also needs the simulator's kernels to be reproducible, which is not
 
 from __future__ import annotations
 
-import concurrent.futures
+import contextlib
 import dataclasses
 import math
 import time
@@ -333,7 +333,7 @@ def simulation_env(reference, policy, device, worlds: int, seed: int, humanoid_w
 
 def simulation_humanoid_worlds(policy, device, worlds: int):
     """The humanoid worlds (model and solver) of :func:`simulation_env` for ``worlds`` worlds, which need no clip:
-    ``refine_motions(prebuild_worlds=True)`` builds them in a thread while the clips are prepared."""
+    ``refine_motions(prebuild_worlds=True)`` builds them while the worker processes prepare the clips."""
     import warp as wp
 
     from morph_warp.sim.env import build_env_worlds
@@ -372,7 +372,7 @@ def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, batc
 
 def simulate(reference, policy, device="cpu", batch: int | None = None, seed: int = 0, record: bool = False,
              progress=None, world_count: int | None = None, pool=None, env=None,
-             humanoid_worlds=None) -> tuple[list[SimulatedClip], dict]:
+             humanoid_worlds=None, on_env_built=None) -> tuple[list[SimulatedClip], dict]:
     """Simulate every clip of ``reference`` from its first frame with the policy's mean action.
 
     Args:
@@ -398,6 +398,8 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
             states at each batch, so the results equal those of a new env (training's evaluations keep one).
         humanoid_worlds: optional :func:`simulation_humanoid_worlds` (not yet stepped) for the new env, used when
             their world count is this call's (else ignored); ``env_build_s`` is then the rest of the build.
+        on_env_built: optional ``fn()`` called once the env is built, before the first step (on the pool's path,
+            before the batches are handed to its processes).
 
     Returns:
         (one SimulatedClip per clip in reference order, {``env_build_s``, ``simulate_s`` (wall seconds),
@@ -420,7 +422,9 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
     batches = [np.arange(start, min(start + step, clip_count)) for start in range(0, clip_count, step)]
     buffer_frames = max((int(reference.clip_length[ids].max()) * worlds for ids in batches), default=0)  # _simulate_batch's buffer
     t0 = time.perf_counter()
+    built = on_env_built or (lambda: None)
     if pool is not None and pool.workers > 1 and str(device) == "cpu" and len(batches) > 1:
+        built()
         results, overflow = _simulate_batches_in_pool(pool, reference, policy, device, worlds, batches, seed, record,
                                                       progress)
         return results, {"env_build_s": 0.0, "simulate_s": time.perf_counter() - t0, "worlds": worlds,
@@ -433,6 +437,7 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
         raise ValueError(f"the given env has {env.world_count} worlds and {env.reference.clip_count} clips; this call "
                          f"needs {worlds} and {clip_count}")
     t1 = time.perf_counter()
+    built()
     results: list[SimulatedClip] = []
     times: dict = {}
     for ids in batches:
@@ -547,7 +552,8 @@ def select_clip(motion, preprocessed, sim: SimulatedClip, control_hz: float, tau
 def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_m: float = DEFAULT_TAU_M, seed: int = 0,
                    record: bool = False, progress=None, world_count: int | None = None,
                    chunk_s: float | None = DEFAULT_CHUNK_S, chunk_overlap_s: float = DEFAULT_OVERLAP_S,
-                   warn=None, workers: int | None = None, prebuild_worlds: bool = False, extra_moves=None) -> RefineResult:
+                   warn=None, workers: int | None = None, prebuild_worlds: bool | None = None, extra_moves=None,
+                   pool=None, metrics_before=None) -> RefineResult:
     """Refine clips with a policy (the module docstring describes the steps).
 
     Args:
@@ -574,17 +580,26 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             below 256 clips, else up to 8 CPUs. On CPU they also simulate the batches (of ``batch``
             worlds) in parallel, one env per batch, with the results of a single process (:func:`simulate`).
         prebuild_worlds: when the env's world count is known before the clips are prepared (``world_count`` given,
-            or at least ``batch`` clips), build its humanoid worlds (:func:`simulation_humanoid_worlds`) in a thread
-            during the prepare stage; the results are those of a run without it. Meant for CUDA, where this process
-            only waits for the workers then. ``timings["worlds_wait_s"]`` is the wait for them after the prepare,
+            or at least ``batch`` clips), build its humanoid worlds (:func:`simulation_humanoid_worlds`) in this
+            process while the worker processes start and prepare the clips (without workers, before the clips are
+            prepared); the results are those of a run without it. Meant for CUDA, where this process only waits for
+            the workers then. ``timings["prebuild_s"]`` is the build's seconds (inside ``prepare_s``),
             ``stats["prebuilt_worlds"]`` their count (0: not prebuilt). A failed prebuild is dropped and the env
-            built as usual.
+            built as usual. None (the default): on CUDA devices only (an H100, 1,000 clips: the whole call 1.2-3.3 s
+            faster in three pairs of calls, benchmarks/RESULTS.md; on CPU the worker processes simulate the batches
+            in envs of their own, or nothing overlaps the build).
         extra_moves: optional list (one per clip) of K ``pipeline.retry.FloorMove``: every clip is also simulated
             in K moved placements, in the same batches as the clips themselves (the prepared reference moved,
             ``retry.moved_reference_arrays``), and the first accepted placement is kept, moved back
             (``retry.select_first_accepted``); ``pipeline.retry``'s parallel tries. ``stats`` then also has
             ``placement_verdicts`` (per clip, per placement: (accepted, MPJPE mm), None where not selected) and
             ``simulated_motion_s`` (every placement's simulated seconds).
+        pool: optional ``clip_workers.ClipPool`` (entered) for the host stages, instead of one of ``workers``
+            processes started for this call (:func:`clip_pool`); the caller keeps it open, so further calls (the
+            sequential retries) do not start processes again.
+        metrics_before: optional input metrics of the clips (one ``metrics.motion_metrics`` dict per clip), known
+            already (a retry's clips are moved copies of clips whose metrics the first pass computed, and the
+            metrics do not change with the move): not computed again.
 
     Returns:
         A :class:`RefineResult`.
@@ -596,7 +611,7 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     import torch
 
     from morph_warp.metrics import metric_device
-    from morph_warp.pipeline import batching, chunks, clip_workers
+    from morph_warp.pipeline import batching, chunks
     from morph_warp.sim.reference import join_clips
 
     motions = list(motions)
@@ -612,21 +627,31 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     chunk, overlap = chunks.chunk_frames(chunk_s, chunk_overlap_s, control_hz)
     torch.manual_seed(int(seed))
     metrics_on = metric_device(device)
-    motion_s = sum(m.frame_count / m.fps for m in motions)
-    try:
-        procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch), motion_s=motion_s)
-    except ValueError as err:
-        raise InputError("--workers", str(err)) from None
+    if metrics_before is not None and len(metrics_before) != len(motions):
+        raise ValueError(f"metrics_before has {len(metrics_before)} entries for {len(motions)} clips")
+    own_pool = clip_pool(motions, workers, device, batch) if pool is None else contextlib.nullcontext(pool)
     placed_count = len(motions) * (1 + (len(extra_moves[0]) if extra_moves else 0))  # clips in every placement
+    if prebuild_worlds is None:
+        prebuild_worlds = str(device).startswith("cuda")
     prebuilt_n = _prebuild_world_count(placed_count, int(batch), world_count) if prebuild_worlds else None
-    with clip_workers.ClipPool(procs) as pool, concurrent.futures.ThreadPoolExecutor(1) as builder:
+    with own_pool as pool:
         t0 = time.perf_counter()
-        pending_worlds = None if prebuilt_n is None else builder.submit(simulation_humanoid_worlds, policy, device, prebuilt_n)
-        done, prepare_compute_s = pool.timed_map(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions],
-                                                 lambda: report("prepare", 1))
+        pending_prepare = pool.submit(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions])
+        # built here while the worker processes start and prepare the clips (with none, before they are prepared)
+        prebuilt = [None if prebuilt_n is None else _prebuilt(policy, device, prebuilt_n)]
+        prebuild_s = time.perf_counter() - t0
+        done = pending_prepare.result(lambda: report("prepare", 1))
+        prepare_compute_s = pending_prepare.compute_s
         prepared, parts = ([d[i] for d in done] for i in range(2))
-        # needed only for selection: with worker processes they compute while this process simulates
-        pending_before = pool.submit(input_metrics, [(m, metrics_on) for m in motions])
+        # needed only for selection: with worker processes they compute while this process simulates. Submitted once
+        # the env is built (simulate's on_env_built): sending the clips to the workers competes for this process's
+        # interpreter, and the env build is Python (benchmarks/RESULTS.md)
+        pending_before = []
+
+        def submit_input_metrics() -> None:
+            if not pending_before:
+                pending_before.append(None if metrics_before is not None
+                                      else pool.submit(input_metrics, [(m, metrics_on) for m in motions]))
         names = [p.name for p in prepared]
         if extra_moves is not None:
             from morph_warp.pipeline import retry
@@ -640,15 +665,14 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         split = chunks.is_split(units, reference.clip_count)
         sim_reference = chunks.split_reference(reference, units) if split else reference
         t1 = time.perf_counter()
-        # held only in this list, which the first simulation attempt empties: the future (which keeps its result)
-        # and no local name keep them, so an out-of-memory retry can free them
-        prebuilt = [_prebuilt(pending_worlds)]
-        del pending_worlds
+        # the prebuilt worlds are held only in this list, which the first simulation attempt empties, so an
+        # out-of-memory retry can free them
         prebuilt_count = 0 if prebuilt[0] is None else prebuilt[0].world_count
-        t1b = time.perf_counter()
         simulated, sim_info, worlds, retries = _simulate_with_fallback(
             sim_reference, policy, device, batch, seed, record, world_count, len(motions),
-            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool, prebuilt=prebuilt)
+            lambda count: report("simulate", count), warn or batching.warn_stderr, pool=pool, prebuilt=prebuilt,
+            on_env_built=submit_input_metrics)
+        submit_input_metrics()  # if simulate did not call it
         if split:
             simulated = chunks.stitch_all(simulated, units, reference)
         overflow = int(sim_info.get("overflow_world_steps", 0))
@@ -656,7 +680,7 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             (warn or batching.warn_stderr)(f"warning: the solver's per-world constraint capacity overflowed in {overflow:,} "
                                            "world-steps; those steps dropped contacts or constraints")
         t2 = time.perf_counter()
-        before = pending_before.result()
+        before = list(metrics_before) if pending_before[0] is None else pending_before[0].result()
         t2b = time.perf_counter()
         if extra_moves is None:
             clips, select_compute_s = pool.timed_map(
@@ -673,15 +697,17 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
                 lambda: report("select", 1))
             clips, simulated, verdicts = ([c[i] for c in chosen] for i in range(3))
     t3 = time.perf_counter()
-    timings = {"prepare_s": t1 - t0, "worlds_wait_s": t1b - t1, "env_build_s": sim_info["env_build_s"],
+    timings = {"prepare_s": t1 - t0, "prebuild_s": prebuild_s if prebuilt_n is not None else 0.0,
+               "env_build_s": sim_info["env_build_s"],
                "simulate_s": sim_info["simulate_s"],
                "input_metrics_wait_s": t2b - t2, "metrics_s": t3 - t2b, "total_s": t3 - t0,
                # the per-clip work of the host stages, summed over clips: beside the wall times above (and the
                # worker count) it separates the work from the pool's overhead (pickling, transfer, waiting)
-               "prepare_compute_s": prepare_compute_s, "input_metrics_compute_s": pending_before.compute_s,
+               "prepare_compute_s": prepare_compute_s,
+               "input_metrics_compute_s": 0.0 if pending_before[0] is None else pending_before[0].compute_s,
                "metrics_compute_s": select_compute_s}
     chunked = len({u.clip % len(motions) for u in units if u.length < reference.clip_length[u.clip]})  # placements: one clip
-    stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": procs,
+    stats = {"worlds": worlds, "units": len(units), "chunked_clips": chunked, "workers": pool.workers,
              "prebuilt_worlds": prebuilt_count,
              "overflow_world_steps": overflow,
              "trajectory_frames": sim_info["trajectory_frames"], "oom_retries": retries,
@@ -693,6 +719,21 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
                         settings=run_settings(policy, device, batch, seed, tau_m, worlds, chunk_s, chunk_overlap_s))
 
 
+def clip_pool(motions, workers: int | None, device, batch: int | None):
+    """A ``clip_workers.ClipPool`` (not yet entered) for refining ``motions``: ``workers`` processes, or, with None,
+    ``clip_workers.auto_workers``' choice for their count and total duration on ``device`` with ``batch`` worlds
+    (None: the device's default batch). InputError for a bad ``workers``."""
+    from morph_warp.pipeline import clip_workers
+
+    batch = default_batch(device) if batch is None else batch
+    motion_s = sum(m.frame_count / m.fps for m in motions)
+    try:
+        procs = clip_workers.auto_workers(len(motions), workers, device=str(device), batch=int(batch), motion_s=motion_s)
+    except ValueError as err:
+        raise InputError("--workers", str(err)) from None
+    return clip_workers.ClipPool(procs)
+
+
 def _prebuild_world_count(clip_count: int, batch: int, world_count: int | None) -> int | None:
     """The world count :func:`simulate` will use for ``clip_count`` clips when it is known before they are prepared
     and chunked (:func:`simulation_worlds`): with ``world_count`` given, or at least ``batch`` clips (their units are
@@ -702,18 +743,16 @@ def _prebuild_world_count(clip_count: int, batch: int, world_count: int | None) 
     return simulation_worlds(batch, clip_count, world_count)
 
 
-def _prebuilt(pending):
-    """The humanoid worlds of a prebuild future (None: none, or it failed; the env then builds its own)."""
-    if pending is None:
-        return None
+def _prebuilt(policy, device, worlds: int):
+    """:func:`simulation_humanoid_worlds`, or None when building them failed (the env then builds its own)."""
     try:
-        return pending.result()
+        return simulation_humanoid_worlds(policy, device, worlds)
     except Exception:  # noqa: BLE001 - e.g. out of memory: simulate builds (and halves) as without a prebuild
         return None
 
 
 def _simulate_with_fallback(reference, policy, device, batch, seed, record, world_count, clip_count, progress, warn,
-                            simulate_fn=None, pool=None, prebuilt=None):
+                            simulate_fn=None, pool=None, prebuilt=None, on_env_built=None):
     """:func:`simulate` of every unit of ``reference``, halving the worlds after an out-of-memory error.
 
     ``progress(count)`` hears clips (``clip_count`` in all; units are counted in proportion), never
@@ -721,6 +760,7 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
     :func:`simulate` (same signature; tests give it a memory limit). ``pool``: see :func:`simulate`.
     ``prebuilt``: optional one-element list holding prebuilt humanoid worlds (or None) for the first attempt,
     which takes them out of it (a retry after an out-of-memory error builds its own, and the first's can be freed).
+    ``on_env_built``: see :func:`simulate` (given to every attempt; the caller's function should act once).
 
     Returns:
         (SimulatedClips per unit, simulate's info dict, the worlds that ran, how many retries).
@@ -749,7 +789,7 @@ def _simulate_with_fallback(reference, policy, device, batch, seed, record, worl
         humanoid_worlds = prebuilt.pop() if prebuilt else None
         return (simulate_fn or simulate)(reference, policy, device=device, batch=min(int(batch), n), seed=seed,
                                          record=record, progress=on_units, world_count=None if world_count is None else n,
-                                         pool=pool, humanoid_worlds=humanoid_worlds)
+                                         pool=pool, humanoid_worlds=humanoid_worlds, on_env_built=on_env_built)
 
     retries = [0]
 

@@ -202,7 +202,7 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     motion simulated over every pass or placement, which ``RefineResult.simulated_seconds`` then reports),
     ``settings["retries"]`` and ``settings["retry_mode"]`` (``mode`` as given).
     """
-    from morph_warp.pipeline.refine import DEFAULT_TAU_M, refine_motions
+    from morph_warp.pipeline.refine import DEFAULT_TAU_M, clip_pool
 
     retries = check_retries(retries)
     report = progress or (lambda stage, count: None)
@@ -212,6 +212,20 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
         raise ValueError(f"clip_ids has {len(ids)} entries for {len(motions)} clips")
     if placements(retries, mode, refine_kwargs.get("tau_m", DEFAULT_TAU_M)) > 1:
         return _refine_with_parallel_tries(motions, policy, retries, seed, ids, report, refine_kwargs)
+    if refine_kwargs.get("pool") is not None:
+        return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry, refine_kwargs)
+    # one pool of worker processes for the first pass and every try: a try starts none of its own
+    with clip_pool(motions, refine_kwargs.get("workers"), refine_kwargs.get("device", "cpu"),
+                   refine_kwargs.get("batch")) as pool:
+        return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry,
+                                             dict(refine_kwargs, pool=pool))
+
+
+def _refine_with_sequential_tries(motions, policy, retries: int, mode: str, seed: int, ids, report, on_retry,
+                                  refine_kwargs):
+    """``refine_with_retries`` with the tries after the first pass, each a pass over the clips still rejected."""
+    from morph_warp.pipeline.refine import refine_motions
+
     result = refine_motions(motions, policy, seed=seed, progress=report, **refine_kwargs)
     tried, gained = [], []
     simulated_s = result.simulated_seconds()
@@ -222,9 +236,11 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
         moves = [FloorMove.for_clip(motions[i], seed, attempt, ids[i]) for i in rejected]
         if on_retry is not None:
             on_retry(attempt, len(rejected))
+        # a try's env fits its own clips; the input metrics are the first pass's (_moved_back keeps those anyway)
         again = refine_motions([m.motion(motions[i]) for m, i in zip(moves, rejected)], policy, seed=seed,
                                progress=lambda stage, count: report("retry", count) if stage == "simulate" else None,
-                               **dict(refine_kwargs, world_count=None))  # a try's env fits its own clips
+                               metrics_before=[result.clips[i].metrics_before for i in rejected],
+                               **dict(refine_kwargs, world_count=None))
         kept = 0
         for i, move, clip, sim in zip(rejected, moves, again.clips, again.simulated):
             if clip.accepted:
