@@ -9,8 +9,9 @@ call's world count (kernel compiles and module loads are not timed; the timed ca
 graph in its first step, which the simulate stage's parts show), then refines all of them in one call of
 ``pipeline.retry.refine_with_retries`` (``pipeline.refine.refine_motions``, then ``--retries`` more tries of the
 rejected clips, as ``morph-warp refine``) with ``--batch`` parallel worlds and times its stages: prepare
-(preprocess + input metrics, CPU), env build, simulate (physics + policy), metrics (resampling,
-MPJPE, selection, output metrics, CPU). Real-time factor = seconds of motion / wall seconds, for the
+(preprocessing and reference arrays in the worker processes, CPU; on CUDA the humanoid worlds are built meanwhile),
+env build, simulate (physics + policy; the input metrics run in the workers meanwhile), metrics (resampling, MPJPE,
+selection, output metrics, CPU); with sequential tries each pass's own seconds too. Real-time factor = seconds of motion / wall seconds, for the
 simulation alone and for the whole call. Writes ``benchmarks/results/<--name>.json``.
 """
 
@@ -135,6 +136,11 @@ def main(argv=None) -> int:
           f"(target >= {TARGET_FACTOR:,.0f}x); IFR {summary.get('ifr')}")
     if retry_summary(result):
         print(f"{retry_summary(result)}; every stage's seconds above include the tries")
+    passes = result.stats.get("pass_timings") or []
+    if len(passes) > 1:
+        keys = ["clips", "prepare_s", "env_build_s", "simulate_s", "metrics_s", "total_s"]
+        print(_report.format_table(["pass"] + keys, [[f"try {k}" if k else "first"] + [p[key] for key in keys]
+                                                     for k, p in enumerate(passes)]))
     parts = result.stats.get("simulate_parts") or {}
     if parts:
         loop_s = tm["simulate_s"] - sum(parts.get(k, 0.0) for k in ("start_s", "first_step_s", "download_s"))
@@ -153,7 +159,8 @@ def main(argv=None) -> int:
         "simulation_x_realtime": sim_factor, "whole_call_x_realtime": total_factor, "target_x_realtime": TARGET_FACTOR,
         "summary": summary, "simulate_parts": parts, "step_decomposition": decomposition,
         "prebuild_worlds": args.prebuild_worlds, "dense_mass_factor": policy.env_config.dense_mass_factor, "calls": calls, "retries": retries, "retry_mode": mode,
-        "retried_clips": result.stats.get("retried_clips"), "retry_accepted": result.stats.get("retry_accepted")})
+        "retried_clips": result.stats.get("retried_clips"), "retry_accepted": result.stats.get("retry_accepted"),
+        "pass_timings": passes})
     return 0
 
 

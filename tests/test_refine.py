@@ -485,9 +485,8 @@ def test_a_training_only_body_bound_does_not_fail_a_refined_clip(files):
 
 
 def test_prebuilt_humanoid_worlds_give_the_same_refine(files, monkeypatch):
-    """``prebuild_worlds``: with at least ``batch`` clips the env's humanoid worlds are built while the clips are
-    prepared and used by the env; the refined motions equal those of a run that builds them in the env. With
-    fewer clips than the batch the world count is not known beforehand, so nothing is prebuilt."""
+    """``prebuild_worlds``: the env's humanoid worlds are built while the clips are prepared and used by the env;
+    the refined motions equal those of a run that builds them in the env."""
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.refine import refine_motions
 
@@ -507,5 +506,9 @@ def test_prebuilt_humanoid_worlds_give_the_same_refine(files, monkeypatch):
     for a, b in zip(plain.simulated, pre.simulated):
         np.testing.assert_array_equal(a.body_q, b.body_q)
     assert [c.accepted for c in plain.clips] == [c.accepted for c in pre.clips]
-    too_few = refine_motions(clips, policy, device="cpu", batch=4, workers=1, prebuild_worlds=True)
-    assert too_few.stats["prebuilt_worlds"] == 0
+    # the world count comes from the inputs' durations (chunks.unit_count), so a batch larger than the clips works too
+    roomy = refine_motions(clips, policy, device="cpu", batch=4, workers=1, prebuild_worlds=True)
+    assert roomy.stats["prebuilt_worlds"] == 3 and builds == [3, 3, 3]
+    # on CPU, where the worker processes simulate two batches or more in envs of their own, nothing is prebuilt
+    pooled = refine_motions(clips, policy, device="cpu", batch=2, workers=2, prebuild_worlds=True)
+    assert pooled.stats["prebuilt_worlds"] == 0 and pooled.timings["prebuild_s"] == 0

@@ -115,18 +115,21 @@ def test_retries_try_every_rejected_clip_and_keep_the_first_pass_when_none_is_ac
 def test_the_tries_run_in_the_first_pass_pool_with_its_input_metrics(policy, monkeypatch):
     """With worker processes the first pass and its tries share one pool (a try starts no processes of its own) and
     a try takes the first pass's input metrics instead of computing them for the moved copy: the same results as in
-    one process."""
+    one process. Batches of one clip: on CPU the pool's processes simulate them, in the first pass and in the try."""
     from morph_warp.pipeline import clip_workers
     from morph_warp.pipeline.refine import refine_motions
     from morph_warp.pipeline.retry import refine_with_retries
 
     clip = _sample(40)
-    one = refine_with_retries([clip, clip], policy, retries=1, device="cpu", workers=1, tau_m=1e-4)
+    one = refine_with_retries([clip, clip], policy, retries=1, device="cpu", workers=1, batch=1, tau_m=1e-4)
     entered = []
     real_enter = clip_workers.ClipPool.__enter__
     monkeypatch.setattr(clip_workers.ClipPool, "__enter__", lambda pool: entered.append(pool.workers) or real_enter(pool))
-    two = refine_with_retries([clip, clip], policy, retries=1, device="cpu", workers=2, tau_m=1e-4)
+    two = refine_with_retries([clip, clip], policy, retries=1, device="cpu", workers=2, batch=1, tau_m=1e-4)
     assert entered == [2] and two.stats["retried_clips"] == [2]
+    first, retry = two.stats["pass_timings"]  # each pass's own seconds, which the result's timings sum
+    assert (first["clips"], retry["clips"]) == (2, 2) and retry["input_metrics_compute_s"] == 0.0
+    assert two.timings["simulate_s"] == pytest.approx(first["simulate_s"] + retry["simulate_s"])
     for a, b in zip(one.clips, two.clips):
         assert np.array_equal(a.refined_joints, b.refined_joints) and a.metrics_before == b.metrics_before
     # given input metrics are kept as they are, and none are computed
@@ -135,6 +138,23 @@ def test_the_tries_run_in_the_first_pass_pool_with_its_input_metrics(policy, mon
     assert kept.clips[0].metrics_before is given[0] and kept.timings["input_metrics_compute_s"] == 0.0
     with pytest.raises(ValueError, match="metrics_before"):
         refine_motions([clip], policy, device="cpu", workers=1, metrics_before=[])
+    with pytest.raises(TypeError, match="metrics_before"):
+        refine_with_retries([clip], policy, retries=1, device="cpu", workers=1, metrics_before=given)
+    with pytest.raises(ValueError, match="not entered"):
+        refine_motions([clip], policy, device="cpu", pool=clip_workers.ClipPool(2))
+
+
+def test_refine_with_retries_checks_its_arguments_before_the_workers(policy):
+    """A bad --tau is reported as such even with a bad --workers too (the pool is sized after the checks)."""
+    from morph_warp.errors import InputError
+    from morph_warp.pipeline.retry import refine_with_retries
+
+    with pytest.raises(InputError, match="--tau"):
+        refine_with_retries([_sample(40)], policy, retries=1, device="cpu", workers=0, tau_m=-1.0)
+    with pytest.raises(InputError, match="no clips"):
+        refine_with_retries([], policy, retries=1, device="cpu", workers=0)
+    with pytest.raises(InputError, match="--workers"):
+        refine_with_retries([_sample(40)], policy, retries=1, device="cpu", workers=0)
 
 
 def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsys, tiny_checkpoint):

@@ -71,6 +71,11 @@ class ClipPool:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
+    @property
+    def started(self) -> bool:
+        """Whether the pool can run its work: entered (its processes exist), or with one worker (none needed)."""
+        return self.workers <= 1 or self._pool is not None
+
     def map(self, fn, items, progress=None) -> list:
         """``[fn(*item) for item in items]`` in order.
 

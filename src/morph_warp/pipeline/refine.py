@@ -96,10 +96,12 @@ class RefineResult:
         simulated: the per-clip simulations (policy rate), in input order.
         tau_m: the imitation-selection threshold used (metres).
         control_hz: the policy rate (Hz).
-        timings: wall seconds of ``prepare_s``, ``env_build_s``, ``simulate_s``, ``input_metrics_wait_s`` (waiting for
+        timings: wall seconds of ``prepare_s`` (with ``prebuild_s``, the humanoid worlds built meanwhile, or 0),
+            ``env_build_s``, ``simulate_s``, ``input_metrics_wait_s`` (waiting for
             the input metrics after the simulation), ``metrics_s`` (selection), ``total_s``; and the per-clip work of
             the host stages summed over clips, wherever it ran: ``prepare_compute_s``, ``input_metrics_compute_s``,
-            ``metrics_compute_s`` (over the worker count, the stage's wall time if the pool cost nothing).
+            ``metrics_compute_s`` (over the worker count, the stage's wall time if the pool cost nothing;
+            ``input_metrics_compute_s`` is 0 when ``refine_motions`` was given ``metrics_before``).
         settings: run settings (checkpoint, device, batch, worlds, chunking, seed...) for the output file's metadata.
         stats: simulation sizes: ``worlds`` (parallel worlds of the env that ran), ``units`` (clips and
             chunks simulated), ``chunked_clips`` (clips cut into chunks), ``trajectory_frames`` (most
@@ -579,10 +581,10 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
             the CPUs (at most 8) when there are two batches or more and 300 s of motion or more, else 1
             below 256 clips, else up to 8 CPUs. On CPU they also simulate the batches (of ``batch``
             worlds) in parallel, one env per batch, with the results of a single process (:func:`simulate`).
-        prebuild_worlds: when the env's world count is known before the clips are prepared (``world_count`` given,
-            or at least ``batch`` clips), build its humanoid worlds (:func:`simulation_humanoid_worlds`) in this
-            process while the worker processes start and prepare the clips (without workers, before the clips are
-            prepared); the results are those of a run without it. Meant for CUDA, where this process only waits for
+        prebuild_worlds: build the env's humanoid worlds (:func:`simulation_humanoid_worlds`, for the world count
+            the inputs' durations give, ``chunks.unit_count``) in this process while the worker processes start and
+            prepare the clips (without workers, before the clips are prepared); the results are those of a run
+            without it. Not on CPU where the worker processes simulate the batches. Meant for CUDA, where this process only waits for
             the workers then. ``timings["prebuild_s"]`` is the build's seconds (inside ``prepare_s``),
             ``stats["prebuilt_worlds"]`` their count (0: not prebuilt). A failed prebuild is dropped and the env
             built as usual. None (the default): on CUDA devices only (an H100, 1,000 clips: the whole call 1.2-3.3 s
@@ -615,13 +617,7 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     from morph_warp.sim.reference import join_clips
 
     motions = list(motions)
-    if not motions:
-        raise InputError(None, "no clips to refine")
-    if not (math.isfinite(tau_m) and tau_m >= 0):
-        raise InputError("--tau", f"must be a number >= 0, got {tau_m}")
-    batch = default_batch(device) if batch is None else batch
-    if int(batch) < 1:
-        raise InputError("--batch", f"must be >= 1, got {batch}")
+    batch = check_refine_arguments(motions, policy, device, batch, tau_m, chunk_s, chunk_overlap_s)
     report = progress or (lambda stage, count: None)
     control_hz = float(policy.env_config.control_hz)
     chunk, overlap = chunks.chunk_frames(chunk_s, chunk_overlap_s, control_hz)
@@ -629,17 +625,23 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     metrics_on = metric_device(device)
     if metrics_before is not None and len(metrics_before) != len(motions):
         raise ValueError(f"metrics_before has {len(metrics_before)} entries for {len(motions)} clips")
+    if pool is not None and not pool.started:
+        raise ValueError("the given ClipPool has worker processes but was not entered (use it as a context manager)")
     own_pool = clip_pool(motions, workers, device, batch) if pool is None else contextlib.nullcontext(pool)
-    placed_count = len(motions) * (1 + (len(extra_moves[0]) if extra_moves else 0))  # clips in every placement
+    placements = 1 + (len(extra_moves[0]) if extra_moves else 0)
     if prebuild_worlds is None:
         prebuild_worlds = str(device).startswith("cuda")
-    prebuilt_n = _prebuild_world_count(placed_count, int(batch), world_count) if prebuild_worlds else None
+    prebuilt_n = _prebuild_world_count(chunks.unit_count(motions, control_hz, chunk_s, chunk_overlap_s) * placements,
+                                       int(batch), world_count) if prebuild_worlds else None
     with own_pool as pool:
+        if prebuilt_n is not None and str(device) == "cpu" and pool.workers > 1 and prebuilt_n < placements * len(motions):
+            prebuilt_n = None  # the worker processes simulate the batches in envs of their own (simulate)
         t0 = time.perf_counter()
         pending_prepare = pool.submit(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions])
         # built here while the worker processes start and prepare the clips (with none, before they are prepared)
+        tb = time.perf_counter()
         prebuilt = [None if prebuilt_n is None else _prebuilt(policy, device, prebuilt_n)]
-        prebuild_s = time.perf_counter() - t0
+        prebuild_s = time.perf_counter() - tb
         done = pending_prepare.result(lambda: report("prepare", 1))
         prepare_compute_s = pending_prepare.compute_s
         prepared, parts = ([d[i] for d in done] for i in range(2))
@@ -734,13 +736,28 @@ def clip_pool(motions, workers: int | None, device, batch: int | None):
     return clip_workers.ClipPool(procs)
 
 
-def _prebuild_world_count(clip_count: int, batch: int, world_count: int | None) -> int | None:
-    """The world count :func:`simulate` will use for ``clip_count`` clips when it is known before they are prepared
-    and chunked (:func:`simulation_worlds`): with ``world_count`` given, or at least ``batch`` clips (their units are
-    at least as many); else None."""
-    if world_count is None and clip_count < int(batch):
-        return None
-    return simulation_worlds(batch, clip_count, world_count)
+def check_refine_arguments(motions, policy, device, batch: int | None, tau_m: float, chunk_s, chunk_overlap_s) -> int:
+    """InputError for what :func:`refine_motions` cannot refine (no clips, a bad ``tau_m``, ``batch`` or chunking),
+    in that order; returns the batch (None: the device's default)."""
+    from morph_warp.pipeline import chunks
+
+    if not list(motions):
+        raise InputError(None, "no clips to refine")
+    if not (math.isfinite(tau_m) and tau_m >= 0):
+        raise InputError("--tau", f"must be a number >= 0, got {tau_m}")
+    batch = default_batch(device) if batch is None else batch
+    if int(batch) < 1:
+        raise InputError("--batch", f"must be >= 1, got {batch}")
+    chunks.chunk_frames(chunk_s, chunk_overlap_s, float(policy.env_config.control_hz))
+    return batch
+
+
+def _prebuild_world_count(units: int, batch: int, world_count: int | None) -> int | None:
+    """The world count :func:`simulate` will use for ``units`` simulated units (clips and chunks of every placement,
+    ``chunks.unit_count``, computed from the inputs before they are prepared): ``world_count`` when given, else
+    min(``batch``, ``units``) (:func:`simulation_worlds`). Should the prepared units differ, the env sees another
+    count and builds its own worlds (:func:`simulate`)."""
+    return simulation_worlds(batch, units, world_count)
 
 
 def _prebuilt(policy, device, worlds: int):

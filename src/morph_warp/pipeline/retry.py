@@ -23,6 +23,7 @@ import numpy as np
 
 from morph_warp.errors import InputError
 from morph_warp.motion import quat
+from morph_warp.pipeline.chunks import DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S
 
 # tries of a rejected clip when the caller gives none (``morph-warp refine --retries``)
 DEFAULT_RETRIES = 1
@@ -200,13 +201,16 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     ``stats["retried_clips"]`` (clips tried per try: rejected by the tries before), ``stats["retry_accepted"]``
     (accepted per try), ``stats["retry_mode"]`` (the mode that ran), ``stats["simulated_motion_s"]`` (seconds of
     motion simulated over every pass or placement, which ``RefineResult.simulated_seconds`` then reports),
-    ``settings["retries"]`` and ``settings["retry_mode"]`` (``mode`` as given).
+    ``settings["retries"]`` and ``settings["retry_mode"]`` (``mode`` as given); with sequential tries also
+    ``stats["pass_timings"]``: each pass's own ``timings`` (the first pass's, then each try's) with its ``clips``.
     """
-    from morph_warp.pipeline.refine import DEFAULT_TAU_M, clip_pool
+    from morph_warp.pipeline.refine import DEFAULT_TAU_M, check_refine_arguments, clip_pool
 
     retries = check_retries(retries)
     report = progress or (lambda stage, count: None)
     motions = list(motions)
+    if "metrics_before" in refine_kwargs:
+        raise TypeError("refine_with_retries computes the input metrics itself; metrics_before is for refine_motions")
     ids = list(range(len(motions))) if clip_ids is None else [int(k) for k in clip_ids]
     if len(ids) != len(motions):
         raise ValueError(f"clip_ids has {len(ids)} entries for {len(motions)} clips")
@@ -214,7 +218,11 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
         return _refine_with_parallel_tries(motions, policy, retries, seed, ids, report, refine_kwargs)
     if refine_kwargs.get("pool") is not None:
         return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry, refine_kwargs)
-    # one pool of worker processes for the first pass and every try: a try starts none of its own
+    # one pool of worker processes for the first pass and every try: a try starts none of its own (on CPU a try of
+    # two batches or more then simulates them in these processes too, as the first pass does)
+    check_refine_arguments(motions, policy, refine_kwargs.get("device", "cpu"), refine_kwargs.get("batch"),
+                           refine_kwargs.get("tau_m", DEFAULT_TAU_M), refine_kwargs.get("chunk_s", DEFAULT_CHUNK_S),
+                           refine_kwargs.get("chunk_overlap_s", DEFAULT_OVERLAP_S))
     with clip_pool(motions, refine_kwargs.get("workers"), refine_kwargs.get("device", "cpu"),
                    refine_kwargs.get("batch")) as pool:
         return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry,
@@ -229,6 +237,7 @@ def _refine_with_sequential_tries(motions, policy, retries: int, mode: str, seed
     result = refine_motions(motions, policy, seed=seed, progress=report, **refine_kwargs)
     tried, gained = [], []
     simulated_s = result.simulated_seconds()
+    passes = [dict(result.timings, clips=len(motions))]
     for attempt in range(1, retries + 1):
         rejected = [i for i, c in enumerate(result.clips) if not c.accepted]
         if not rejected or not result.tau_m > 0:
@@ -249,11 +258,12 @@ def _refine_with_sequential_tries(motions, policy, retries: int, mode: str, seed
         tried.append(len(rejected))
         gained.append(kept)
         simulated_s += again.simulated_seconds()
+        passes.append(dict(again.timings, clips=len(rejected)))
         result.timings = _add_timings(result.timings, again.timings)
         parts = _add_timings(result.stats.get("simulate_parts") or {}, again.stats.get("simulate_parts") or {})
         result.stats = dict(result.stats, simulate_parts=parts)
     result.stats = dict(result.stats, retried_clips=tried, retry_accepted=gained, simulated_motion_s=simulated_s,
-                        retry_mode="sequential")
+                        retry_mode="sequential", pass_timings=passes)
     result.settings = dict(result.settings, **retry_settings(retries, mode))
     return result
 

@@ -320,7 +320,7 @@ class ImitationEnv:
     def __init__(self, reference: ReferenceClips, config: EnvConfig | None = None, device=None, clip_scale=None,
                  humanoid_worlds=None):
         """``humanoid_worlds``: optional :func:`build_env_worlds` of ``config`` on ``device``, built beforehand (e.g.
-        in a thread while the clips were prepared) and not yet stepped; None builds them here."""
+        while refine's worker processes prepare the clips) and not yet stepped; None builds them here."""
         self.config = cfg = config or EnvConfig()
         if abs(reference.fps - cfg.control_hz) > 1e-6:
             raise ValueError(f"reference is at {reference.fps} fps, the policy runs at {cfg.control_hz} Hz")

@@ -61,7 +61,7 @@ DENSE_FACTOR_BLOCK_DIM = 64
 """threads a world's dense tile Cholesky of the mass matrix launches with. MuJoCo Warp's own 32 made an env step 1.51x
 slower than the sparse path on an H100 at 16,384 worlds; 64 made it 1.28x faster (128: 1.09x, 256: 1.21x;
 ``benchmarks/step_profile.py --block-dims``, benchmarks/RESULTS.md)"""
-_MJW_LIMIT_LOCK = threading.Lock()  # refine may build worlds in a thread while another build runs
+_MJW_LIMIT_LOCK = threading.Lock()  # a caller may build worlds in threads (refine itself builds them in its main thread)
 
 
 @contextlib.contextmanager
@@ -76,8 +76,8 @@ def dense_mass_factorization(block_dofs: int):
     ``benchmarks/step_profile.py``). Both paths factorise the same matrix: 120 solver steps of 4 falling humanoids
     end within 2e-6 of each other (CPU). MuJoCo Warp reads the limit from its private ``types`` module when it lays
     out the model, so it is raised there for the build and put back after; where that attribute is missing (another
-    MuJoCo Warp) the build keeps MuJoCo Warp's own choice. Builds under it take a lock, so that two at once (refine
-    builds worlds in a thread) neither read nor restore each other's limit."""
+    MuJoCo Warp) the build keeps MuJoCo Warp's own choice. Builds under it take a lock, so that two at once (in a
+    caller's threads) neither read nor restore each other's limit."""
     try:
         from mujoco_warp._src import types as mjw_types
     except ImportError:
