@@ -1,13 +1,18 @@
-"""Does a trained policy carry over to a stiffer floor contact? ``refine`` of named sets of clips with the policy's env
-config changed to each ``--contact TIMECONST:SUBSTEPS``, side by side.
+"""Does a trained policy carry over to a stiffer floor contact, or to a raised floor plane? ``refine`` of named sets of
+clips with the policy's env config changed to each ``--contact TIMECONST:SUBSTEPS`` and each ``--floor HEIGHT``,
+side by side.
 
     python benchmarks/contact_probe.py --checkpoint assets/default_policy.pt --set walks=WALKS/clips \
         --set shared=DATA/mdm_dance,DATA/mdm_text --contact 0.02:2 0.0167:2 0.0125:3 0.0083:4 --device cpu
+    python benchmarks/contact_probe.py --checkpoint assets/default_policy.pt --set shared=DATA/mdm_dance,DATA/mdm_text \
+        --contact 0.0125:3 --floor 0.0025 0.004 0.0055 --device cpu
 
 Each contact sets ``EnvConfig.contact_timeconst_s`` (seconds: the time constant of every contact shape, Newton's
 default 0.02) and ``EnvConfig.substeps`` (solver steps per physics step; the physics rate stays the policy's, so
 2 is 120 Hz at 60 Hz physics). MuJoCo clamps the time constant to two solver steps, so a stiffer contact needs more
-substeps, and the physics costs that many times more. Everything else is refine's own path
+substeps, and the physics costs that many times more. Each floor sets ``EnvConfig.floor_height_m`` (metres: the
+simulated plane's height, a rest offset for the soft contact's sag; the motions and the metrics keep the floor at
+z = 0); without ``--floor``, the policy's own. Everything else is refine's own path
 (``pipeline.refine.refine_motions``, imitation selection at ``--tau``). For every set and contact: clips accepted,
 the MPJPE of the accepted ones, the share of the clips' frames simulated before a fall, and Penetrate, Float and
 Skate of the accepted clips' refined motions (mm). Writes ``benchmarks/results/<--name>.json`` (with each clip's
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -41,10 +47,14 @@ def parse_contact(text: str) -> tuple[float, int]:
     return timeconst, substeps
 
 
-def with_contact(policy, timeconst: float, substeps: int):
-    """A copy of ``policy`` whose env config has ``contact_timeconst_s`` = ``timeconst`` and ``substeps`` =
-    ``substeps``; the policy given is left as it was."""
-    cfg = dataclasses.replace(policy.env_config, contact_timeconst_s=float(timeconst), substeps=int(substeps))
+def with_contact(policy, timeconst: float, substeps: int, floor_height_m: float | None = None):
+    """A copy of ``policy`` whose env config has ``contact_timeconst_s`` = ``timeconst``, ``substeps`` =
+    ``substeps`` and, unless None, ``floor_height_m`` = ``floor_height_m`` (metres); the policy given is left as it
+    was."""
+    changes = {"contact_timeconst_s": float(timeconst), "substeps": int(substeps)}
+    if floor_height_m is not None:
+        changes["floor_height_m"] = float(floor_height_m)
+    cfg = dataclasses.replace(policy.env_config, **changes)
     return dataclasses.replace(policy, env_config=cfg)
 
 
@@ -62,6 +72,9 @@ def main() -> int:
     ap.add_argument("--contact", nargs="+", type=parse_contact, default=[(0.02, 2), (0.0083, 4)],
                     metavar="TIMECONST:SUBSTEPS",
                     help="contact time constants (s) and solver substeps to compare (default 0.02:2 0.0083:4)")
+    ap.add_argument("--floor", nargs="+", type=float, default=[None], metavar="HEIGHT",
+                    help="heights of the simulated floor plane to compare, metres (EnvConfig.floor_height_m; "
+                         "default: the policy's own)")
     ap.add_argument("--device", default="cpu", help="simulation and policy device (default cpu)")
     ap.add_argument("--batch", type=int, default=256, help="parallel worlds (default 256)")
     ap.add_argument("--tau", type=float, default=0.5, help="imitation-selection threshold, metres (default 0.5)")
@@ -78,14 +91,15 @@ def main() -> int:
     rows, records = [], []
     for name, paths in args.set:
         motions = read_inputs(expand_inputs(paths), None, None)
-        for timeconst, substeps in args.contact:
-            probe = with_contact(policy, timeconst, substeps)
+        for (timeconst, substeps), floor in itertools.product(args.contact, args.floor):
+            probe = with_contact(policy, timeconst, substeps, floor)
             start = time.perf_counter()
             result = refine_motions(motions, probe, device=args.device, batch=args.batch, tau_m=args.tau)
             seconds = time.perf_counter() - start
             summary = result.summary()
             refined = summary["refined_accepted"]
             record = {"set": name, "paths": paths, "contact_timeconst_s": timeconst, "substeps": substeps,
+                      "floor_height_m": probe.env_config.floor_height_m,
                       "clips": summary["clips"], "accepted": summary["accepted"],
                       "mpjpe_mm_accepted": summary["mpjpe_mm_accepted"], "frames_simulated": frames_share(result),
                       "refined_accepted": refined, "seconds": seconds,
@@ -93,10 +107,10 @@ def main() -> int:
                                     "frames_simulated": len(s.body_q), "frames": len(s.reference_pos)}
                                    for c, s in zip(result.clips, result.simulated)]}
             records.append(record)
-            rows.append([name, f"{timeconst:g}", substeps, f"{summary['accepted']} / {summary['clips']}",
+            rows.append([name, f"{timeconst:g}", substeps, f"{probe.env_config.floor_height_m * 1000:g}", f"{summary['accepted']} / {summary['clips']}",
                          summary["mpjpe_mm_accepted"], record["frames_simulated"], refined["penetrate_mm"],
                          refined["float_mm"], refined["skate_mm"], seconds])
-    _report.print_table(["set", "timeconst s", "substeps", "accepted", "MPJPE mm", "frames held", "Penetrate mm",
+    _report.print_table(["set", "timeconst s", "substeps", "floor mm", "accepted", "MPJPE mm", "frames held", "Penetrate mm",
                          "Float mm", "Skate mm", "seconds"], rows)
     path = _report.write_result(args.name, {"benchmark": "contact_probe", **_report.environment(args.device),
                                             "checkpoint": Path(args.checkpoint).name, "tau_m": args.tau,

@@ -1,4 +1,4 @@
-"""``benchmarks/contact_probe.py``: its contact argument, the policy copy it refines with, and that the copy's
+"""``benchmarks/contact_probe.py``: its contact argument, the policy copy it refines with (contact and floor), and that the copy's
 contact reaches the simulation."""
 
 import argparse
@@ -54,3 +54,15 @@ def test_a_stiffer_contact_changes_the_refined_motion_and_leaves_the_policy_alon
     a, b = (r.simulated[0].body_q for r in runs)
     n = min(len(a), len(b))
     assert n > 1 and not np.allclose(a[:n], b[:n])
+
+
+def test_a_floor_height_is_set_only_when_given(tiny_checkpoint):
+    from morph_warp.pipeline.policy import load_policy
+
+    policy = load_policy(tiny_checkpoint)
+    before = policy.env_config
+    raised = P.with_contact(policy, 0.0125, 3, 0.004)
+    assert raised.env_config.floor_height_m == 0.004 and raised.env_config.substeps == 3
+    kept = P.with_contact(policy, 0.0125, 3)
+    assert kept.env_config.floor_height_m == policy.env_config.floor_height_m
+    assert kept.env_config.floor_height_m != 0.004 and policy.env_config == before

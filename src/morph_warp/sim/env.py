@@ -166,7 +166,10 @@ class EnvConfig:
     SolverMuJoCo zeroes geom margins on the box feet, so MuJoCo's margin cannot do it). The depth is calibrated on
     refined motion: with the first bundled policy (2026-12-14) on 200 held-out clips (CPU), accepted clips' Penetrate
     was 2.5 mm on the plane at 0 and 0.5 mm at 0.0025 (a T-pose flat on both feet sinks only 0.7 mm, so it stands
-    1.8 mm above z = 0, within the metrics' 5 mm contact eps). 0 is the old floor"""
+    1.8 mm above z = 0, within the metrics' 5 mm contact eps). 0 is the old floor. With the stiffer contacts since
+    (0.0125 and 0.0083 s) Penetrate is mostly the impacts': refining with the plane at 4 or 5.5 mm lowers it by a fifth
+    to a half, but raises the walks' MPJPE by 0.4-0.7 mm (benchmarks/RESULTS.md, "The floor plane raised"), so
+    2.5 mm stays"""
     contact_timeconst_s: float = 0.02
     """time constant of the contacts with the floor, seconds (MuJoCo solref (t, 1): every humanoid shape and the plane
     get stiffness 1 / t^2 and damping 2 / t); smaller is stiffer. 0.02 is Newton's default (ke 2500, kd 100).

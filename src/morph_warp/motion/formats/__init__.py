@@ -28,8 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from morph_warp.errors import InputError
 from morph_warp.motion.formats import amass, bvh, features263, humanml3d, mdm, ours, refined
 from morph_warp.motion.formats._common import DAMAGED_FILE_ERRORS
