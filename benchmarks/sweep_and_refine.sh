@@ -38,6 +38,10 @@
 #   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at
 #          180 Hz: 1.5 times the solver steps; trained 18 minutes, then 21 more, it is the bundled policy;
 #          continuing it with this arm keeps its contact)
+#   stiff4mm stiff with --env.floor-height-m 0.004 (the simulated plane 4 mm over the motions' floor instead of 2.5: with
+#          INIT=benchmarks/policies/stiff_418.pt only refined on it, it reached Penetrate 0.59 mm on the shared clips and
+#          0.27 held-out but the walks' MPJPE rose to 40.6 mm, benchmarks/RESULTS.md "The floor plane raised"; this
+#          arm trains on that plane)
 #   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
 #          2026-12-24, which the bundled policy's own config does not have: continuing it on them)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
@@ -87,6 +91,7 @@ declare -A FLAGS=([base]="" [bf16]="--ppo.bf16" [kl10]="--ppo.desired-kl 0.1 $OL
                 [init]="--init $INIT --init-critic-iterations 20"
                 [initw4]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1"
                 [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
+                [stiff4mm]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4 --env.floor-height-m 0.004"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [stiff3s16f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
                 [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")

@@ -20,7 +20,7 @@ def _dry(tmp_path, *arms, **settings) -> subprocess.CompletedProcess:
 
 
 def test_arms_pin_their_rollout_and_space_checkpoints_by_it(tmp_path):
-    done = _dry(tmp_path, "base", "kl10", "kl10s16f25", "init", "stiff3s16f25")
+    done = _dry(tmp_path, "base", "kl10", "kl10s16f25", "init", "stiff3s16f25", "stiff4mm")
     assert done.returncode == 0, done.stderr
     flags = dict(line.split("=", 1) for line in done.stdout.splitlines())
     assert flags["base"].split() == ["--checkpoint-every", "40", "--eval-every", "50"]  # today's defaults: 16 steps
@@ -34,6 +34,7 @@ def test_arms_pin_their_rollout_and_space_checkpoints_by_it(tmp_path):
     # an init arm runs its policy's 32-step rollout unless it names another
     assert flags["init"].endswith("--checkpoint-every 20 --eval-every 25")
     assert "--ppo.steps-per-env 16" in flags["stiff3s16f25"] and flags["stiff3s16f25"].endswith("--eval-every 50")
+    assert "--env.substeps 4 --env.floor-height-m 0.004 --checkpoint-every 20" in flags["stiff4mm"]
     assert not (tmp_path / "out").exists()  # nothing generated or written
 
 
