@@ -631,10 +631,14 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
     placements = 1 + (len(extra_moves[0]) if extra_moves else 0)
     if prebuild_worlds is None:
         prebuild_worlds = str(device).startswith("cuda")
-    prebuilt_n = _prebuild_world_count(chunks.unit_count(motions, control_hz, chunk_s, chunk_overlap_s) * placements,
-                                       int(batch), world_count) if prebuild_worlds else None
+    prebuilt_n = None
+    if prebuild_worlds:
+        # the world count simulate will use, from the units the inputs' durations give (before they are prepared;
+        # should the prepared units differ, the env sees another count and builds its own worlds)
+        units_expected = chunks.unit_count(motions, control_hz, chunk_s, chunk_overlap_s) * placements
+        prebuilt_n = simulation_worlds(int(batch), units_expected, world_count)
     with own_pool as pool:
-        if prebuilt_n is not None and str(device) == "cpu" and pool.workers > 1 and prebuilt_n < placements * len(motions):
+        if prebuilt_n is not None and str(device) == "cpu" and pool.workers > 1 and prebuilt_n < units_expected:
             prebuilt_n = None  # the worker processes simulate the batches in envs of their own (simulate)
         t0 = time.perf_counter()
         pending_prepare = pool.submit(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions])
@@ -750,14 +754,6 @@ def check_refine_arguments(motions, policy, device, batch: int | None, tau_m: fl
         raise InputError("--batch", f"must be >= 1, got {batch}")
     chunks.chunk_frames(chunk_s, chunk_overlap_s, float(policy.env_config.control_hz))
     return batch
-
-
-def _prebuild_world_count(units: int, batch: int, world_count: int | None) -> int | None:
-    """The world count :func:`simulate` will use for ``units`` simulated units (clips and chunks of every placement,
-    ``chunks.unit_count``, computed from the inputs before they are prepared): ``world_count`` when given, else
-    min(``batch``, ``units``) (:func:`simulation_worlds`). Should the prepared units differ, the env sees another
-    count and builds its own worlds (:func:`simulate`)."""
-    return simulation_worlds(batch, units, world_count)
 
 
 def _prebuilt(policy, device, worlds: int):
