@@ -155,6 +155,11 @@ def test_refine_with_retries_checks_its_arguments_before_the_workers(policy):
         refine_with_retries([], policy, retries=1, device="cpu", workers=0)
     with pytest.raises(InputError, match="--workers"):
         refine_with_retries([_sample(40)], policy, retries=1, device="cpu", workers=0)
+    # the checks see refine_motions' own defaults: an overlap over half of the default chunk is refused
+    with pytest.raises(InputError, match="--chunk-overlap-seconds"):
+        refine_with_retries([_sample(40)], policy, retries=1, device="cpu", chunk_overlap_s=1e4)
+    with pytest.raises(TypeError, match="no_such_option"):
+        refine_with_retries([_sample(40)], policy, retries=1, no_such_option=1)
 
 
 def test_refine_reports_the_retries_and_refuses_a_negative_count(tmp_path, capsys, tiny_checkpoint):

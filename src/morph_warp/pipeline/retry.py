@@ -23,7 +23,6 @@ import numpy as np
 
 from morph_warp.errors import InputError
 from morph_warp.motion import quat
-from morph_warp.pipeline.chunks import DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S
 
 # tries of a rejected clip when the caller gives none (``morph-warp refine --retries``)
 DEFAULT_RETRIES = 1
@@ -204,7 +203,7 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     ``settings["retries"]`` and ``settings["retry_mode"]`` (``mode`` as given); with sequential tries also
     ``stats["pass_timings"]``: each pass's own ``timings`` (the first pass's, then each try's) with its ``clips``.
     """
-    from morph_warp.pipeline.refine import DEFAULT_TAU_M, check_refine_arguments, clip_pool
+    from morph_warp.pipeline.refine import check_refine_arguments, clip_pool
 
     retries = check_retries(retries)
     report = progress or (lambda stage, count: None)
@@ -214,19 +213,30 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     ids = list(range(len(motions))) if clip_ids is None else [int(k) for k in clip_ids]
     if len(ids) != len(motions):
         raise ValueError(f"clip_ids has {len(ids)} entries for {len(motions)} clips")
-    if placements(retries, mode, refine_kwargs.get("tau_m", DEFAULT_TAU_M)) > 1:
+    args = _refine_arguments(motions, policy, refine_kwargs)
+    if placements(retries, mode, args["tau_m"]) > 1:
         return _refine_with_parallel_tries(motions, policy, retries, seed, ids, report, refine_kwargs)
     if refine_kwargs.get("pool") is not None:
         return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry, refine_kwargs)
     # one pool of worker processes for the first pass and every try: a try starts none of its own (on CPU a try of
     # two batches or more then simulates them in these processes too, as the first pass does)
-    check_refine_arguments(motions, policy, refine_kwargs.get("device", "cpu"), refine_kwargs.get("batch"),
-                           refine_kwargs.get("tau_m", DEFAULT_TAU_M), refine_kwargs.get("chunk_s", DEFAULT_CHUNK_S),
-                           refine_kwargs.get("chunk_overlap_s", DEFAULT_OVERLAP_S))
-    with clip_pool(motions, refine_kwargs.get("workers"), refine_kwargs.get("device", "cpu"),
-                   refine_kwargs.get("batch")) as pool:
+    check_refine_arguments(motions, policy, args["device"], args["batch"], args["tau_m"], args["chunk_s"],
+                           args["chunk_overlap_s"])
+    with clip_pool(motions, args["workers"], args["device"], args["batch"]) as pool:
         return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry,
                                              dict(refine_kwargs, pool=pool))
+
+
+def _refine_arguments(motions, policy, refine_kwargs) -> dict:
+    """``refine_motions``' arguments as a call with ``refine_kwargs`` gets them, its defaults filled in (one place
+    holds the defaults). Raises TypeError for a keyword it does not take, as the call would."""
+    import inspect
+
+    from morph_warp.pipeline.refine import refine_motions
+
+    bound = inspect.signature(refine_motions).bind(motions, policy, **refine_kwargs)
+    bound.apply_defaults()
+    return bound.arguments
 
 
 def _refine_with_sequential_tries(motions, policy, retries: int, mode: str, seed: int, ids, report, on_retry,
