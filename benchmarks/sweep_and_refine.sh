@@ -29,21 +29,24 @@
 #   kl10f25 --ppo.desired-kl 0.1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0)
 #   kl10sg --ppo.desired-kl 0.1 --env.w-slip 0.5 --env.slip-gate reference (slip where the reference stands)
 #   init   --init INIT --init-critic-iterations 20 (continue the bundled policy or INIT, trained by this script's kl10
-#          arm, then its init, initw4 and stiff3 arms: its actor, normaliser, settings (now stiff3's contact) and last
-#          learning rate; a new critic learns alone first)
+#          arm, then its init, initw4, stiff3, stiff and stiff4mm arms: its actor, normaliser, settings (now stiff4mm's
+#          contact and plane) and last learning rate; a new critic learns alone first)
 #   initw4 init with --motion-weights 4 4 1 (the shared dance and text clips drawn 4 times as often as the
 #          procedural ones: with PROC_COUNT=256 they had 16-18% of the draws, 39% with this at the run's end)
 #   stiff  initw4 with --env.contact-timeconst-s 0.0083 --env.substeps 4 (a stiffer floor contact at 240 Hz, for
-#          issue 6's Penetrate; twice the default's solver steps per env step, 4/3 of the bundled policy's)
+#          issue 6's Penetrate; twice the default's solver steps per env step, 4/3 of stiff3's; the bundled policy's
+#          contact since 2026-12-25)
 #   stiff3 initw4 with --env.contact-timeconst-s 0.0125 --env.substeps 3 (a contact between the default and stiff's, at
-#          180 Hz: 1.5 times the solver steps; trained 18 minutes, then 21 more, it is the bundled policy;
-#          continuing it with this arm keeps its contact)
+#          180 Hz: 1.5 times the solver steps; trained 18 minutes, then 21 more, it was the bundled policy until
+#          2026-12-24, now benchmarks/policies/stiff3c_604.pt; continuing that with this arm keeps its contact)
 #   stiff4mm stiff with --env.floor-height-m 0.004 (the simulated plane 4 mm over the motions' floor instead of 2.5: with
 #          INIT=benchmarks/policies/stiff_418.pt only refined on it, it reached Penetrate 0.59 mm on the shared clips and
 #          0.27 held-out but the walks' MPJPE rose to 40.6 mm, benchmarks/RESULTS.md "The floor plane raised"; this
-#          arm trains on that plane)
+#          arm trains on that plane: 18 minutes from stiff_418 gave the bundled policy of 2026-12-25, whose own config
+#          has this contact and plane, so `init` continues it on them; stiff_418.pt is in git commit 43901b6)
 #   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
-#          2026-12-24, which the bundled policy's own config does not have: continuing it on them)
+#          2026-12-24, which the bundled policy's own config does not have: continuing it on them, and on stiff3's
+#          contact; the plane stays the init policy's)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
@@ -55,7 +58,7 @@
 # rate; the clips already in WORK are kept), REFINE (0: skip the refines after training, e.g. in the middle calls of a
 # long run whose policy is refined only at the end; the exported policy and curves are still written; default 1), INIT
 # (the policy the init arms start from: default, the bundled one, or a policy file such as a kept candidate,
-# benchmarks/policies/stiff_418.pt).
+# benchmarks/policies/stiff3c_604.pt).
 # WARM (1: before training, compile the kernels in a 2-iteration run of the defaults on the shared clips at WORLDS
 # worlds, so a timed run's first iteration finds them in Warp's kernel cache: 57 s against 3 s at 16,384 worlds on an
 # H100, benchmarks/RESULTS.md; default 0),

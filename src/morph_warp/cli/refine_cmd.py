@@ -15,7 +15,8 @@ Reads every clip of IN (files or directories, any supported format; an MDM resul
 preprocesses it (tilt correction, first frame onto the floor), retargets it onto the simulated
 humanoid and simulates all clips in parallel worlds from their first frame with the policy's mean
 action, with the simulation settings the policy was trained with (its saved env config: rates, floor
-contact, gains; the bundled policy's contact is 0.0125 s at 180 Hz solver steps). Imitation
+contact, gains, floor height; the bundled policy's contact is 0.0083 s at 240 Hz solver steps, its plane 4 mm
+over the motions' floor). Imitation
 selection: a clip whose refined motion stays within --tau (MPJPE, metres) of the input keeps the
 refined motion, else the input (IFR = share kept as input). A rejected clip is refined again up to
 --retries times, each time turned about the vertical and shifted along the floor (the same task for the

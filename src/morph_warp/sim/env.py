@@ -169,7 +169,8 @@ class EnvConfig:
     1.8 mm above z = 0, within the metrics' 5 mm contact eps). 0 is the old floor. With the stiffer contacts since
     (0.0125 and 0.0083 s) Penetrate is mostly the impacts': refining with the plane at 4 or 5.5 mm lowers it by a fifth
     to a half, but raises the walks' MPJPE by 0.4-0.7 mm (benchmarks/RESULTS.md, "The floor plane raised"), so
-    2.5 mm stays"""
+    2.5 mm stays the default. Trained on the plane at 4 mm instead (18 minutes, 0.0083 s), a policy got the walks
+    back (39.3 mm) at Penetrate 0.12-0.65 mm: the bundled policy since 2026-12-25 (its saved config has 0.004)"""
     contact_timeconst_s: float = 0.02
     """time constant of the contacts with the floor, seconds (MuJoCo solref (t, 1): every humanoid shape and the plane
     get stiffness 1 / t^2 and damping 2 / t); smaller is stiffer. 0.02 is Newton's default (ke 2500, kd 100).
@@ -178,8 +179,9 @@ class EnvConfig:
     Penetrate 4.0 mm at 0.02, 3.0 at 1/60, 1.3 at 0.0125 with --env.substeps 3, 0.35 at 1/120 with --env.substeps 4,
     but 178, 176, 165 and 110 of the 200 clips accepted (the 14 shared clips: 8, 8, 2, 0): a policy does not carry
     over to other contacts, so choose it before training. Trained further at 0.0125 with --env.substeps 3 (18 minutes,
-    H100), it accepted 180 of the 200 at 1.4 mm: that policy is the bundled one, whose saved config refine uses
-    (see benchmarks/RESULTS.md)"""
+    H100), it accepted 180 of the 200 at 1.4 mm (the bundled policy until 2026-12-24); continued at 1/120 s with
+    --env.substeps 4 (20 minutes, then 18 on the plane at 4 mm), 181 at 0.28 mm: the bundled one since 2026-12-25,
+    whose saved config refine uses (see benchmarks/RESULTS.md)"""
 
     dense_mass_factor: bool = True
     """factorise the humanoid's mass matrix (one kinematic tree of 75 DoFs) with one dense tile Cholesky a world
