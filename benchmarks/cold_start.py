@@ -30,15 +30,16 @@ if str(HERE) not in sys.path:
 import _report  # noqa: E402
 
 
-def child(device: str) -> dict:
-    """Refine the bundled sample once in this process; the stages' wall seconds (device synchronised)."""
+def child(device: str, checkpoint: str | None = None) -> dict:
+    """Refine the bundled sample once in this process with ``checkpoint`` (None: the bundled policy); the stages'
+    wall seconds (device synchronised)."""
     t0 = time.perf_counter()
     from morph_warp.assets import asset_path
     from morph_warp.pipeline.policy import bundled_checkpoint, load_policy
     from morph_warp.pipeline.refine import read_inputs, refine_motions
 
     t_import = time.perf_counter()
-    policy = load_policy(bundled_checkpoint(), device=device)
+    policy = load_policy(checkpoint or bundled_checkpoint(), device=device)
     sample = sorted(asset_path("samples").glob("*.npy"))
     motions = read_inputs(sample)
     t_load = time.perf_counter()
@@ -54,12 +55,14 @@ def child(device: str) -> dict:
     }
 
 
-def run_child(device: str, cache: Path) -> dict:
+def run_child(device: str, cache: Path, checkpoint: str | None = None) -> dict:
     """A child process on the Warp cache ``cache``; its stages plus the process's wall seconds."""
     env = dict(os.environ, WARP_CACHE_PATH=str(cache / "warp"), CUDA_CACHE_PATH=str(cache / "cuda"))
     started = time.perf_counter()
-    out = subprocess.run([sys.executable, __file__, "--child", "--device", device], env=env,
-                         capture_output=True, text=True)
+    command = [sys.executable, __file__, "--child", "--device", device]
+    if checkpoint:
+        command += ["--checkpoint", checkpoint]
+    out = subprocess.run(command, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - started
     if out.returncode != 0:
         raise SystemExit(f"the child process failed:\n{out.stderr[-4000:]}")
@@ -75,20 +78,25 @@ def main(argv=None) -> int:
     ap.add_argument("--no-warm", dest="warm", action="store_false",
                     help="skip the run on the cache the last cold run left")
     ap.add_argument("--name", default="cold_start", help="result file name (default cold_start)")
+    ap.add_argument("--checkpoint", default=None,
+                    help="policy to refine with (default: the bundled one), e.g. an earlier bundled policy to compare "
+                         "its cost side by side")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(child(args.device)))
+        print(json.dumps(child(args.device, args.checkpoint)))
         return 0
     if args.cold < 1:
         ap.error("--cold must be >= 1")
+    if args.checkpoint and not Path(args.checkpoint).is_file():
+        ap.error(f"--checkpoint {args.checkpoint}: no such file")
     rows, records = [], []
     with tempfile.TemporaryDirectory(prefix="cold_start_") as tmp:
         runs = [(Path(tmp) / f"c{i}", "cold") for i in range(args.cold)]
         if args.warm:
             runs.append((runs[-1][0], "warm"))
         for cache, state in runs:
-            r = run_child(args.device, cache)
+            r = run_child(args.device, cache, args.checkpoint)
             r["cache"] = state
             records.append(r)
             rows.append([state, r["import_s"], r["env_build_s"], r["first_step_s"], r["refine_s"], r["process_s"]])
@@ -96,7 +104,7 @@ def main(argv=None) -> int:
     header = ["cache", "import s", "env build s", "first step s", "refine call s", "process s"]
     _report.print_table(header, rows)
     path = _report.write_result(args.name, {**_report.environment(args.device), "device": args.device,
-                                            "runs": records})
+                                            "checkpoint": args.checkpoint or "bundled", "runs": records})
     print(f"wrote {path}")
     return 0
 
