@@ -372,6 +372,13 @@ def _simulate_batches_in_pool(pool, reference, policy, device, worlds: int, batc
     return [clip for batch, _ in done for clip in batch], sum(overflow for _, overflow in done)
 
 
+def _pool_simulates(pool, device, batch, worlds: int, units: int) -> bool:
+    """Whether :func:`simulate` runs ``units`` in batches in the worker processes of ``pool`` (on CPU, with two
+    workers or more and two batches or more of ``min(worlds, batch)``) instead of in one env in this process."""
+    step = min(int(worlds), max(1, int(batch)))
+    return pool is not None and pool.workers > 1 and str(device) == "cpu" and int(units) > step
+
+
 def simulate(reference, policy, device="cpu", batch: int | None = None, seed: int = 0, record: bool = False,
              progress=None, world_count: int | None = None, pool=None, env=None,
              humanoid_worlds=None, on_env_built=None) -> tuple[list[SimulatedClip], dict]:
@@ -425,7 +432,7 @@ def simulate(reference, policy, device="cpu", batch: int | None = None, seed: in
     buffer_frames = max((int(reference.clip_length[ids].max()) * worlds for ids in batches), default=0)  # _simulate_batch's buffer
     t0 = time.perf_counter()
     built = on_env_built or (lambda: None)
-    if pool is not None and pool.workers > 1 and str(device) == "cpu" and len(batches) > 1:
+    if _pool_simulates(pool, device, batch, worlds, clip_count):
         built()
         results, overflow = _simulate_batches_in_pool(pool, reference, policy, device, worlds, batches, seed, record,
                                                       progress)
@@ -638,7 +645,7 @@ def refine_motions(motions, policy, device="cpu", batch: int | None = None, tau_
         units_expected = chunks.unit_count(motions, control_hz, chunk_s, chunk_overlap_s) * placements
         prebuilt_n = simulation_worlds(int(batch), units_expected, world_count)
     with own_pool as pool:
-        if prebuilt_n is not None and str(device) == "cpu" and pool.workers > 1 and prebuilt_n < units_expected:
+        if prebuilt_n is not None and _pool_simulates(pool, device, batch, prebuilt_n, units_expected):
             prebuilt_n = None  # the worker processes simulate the batches in envs of their own (simulate)
         t0 = time.perf_counter()
         pending_prepare = pool.submit(prepare_reference, [(m, policy.max_tilt_deg, control_hz) for m in motions])

@@ -216,7 +216,7 @@ def refine_with_retries(motions, policy, retries: int = 0, seed: int = 0, progre
     args = _refine_arguments(motions, policy, refine_kwargs)
     if placements(retries, mode, args["tau_m"]) > 1:
         return _refine_with_parallel_tries(motions, policy, retries, seed, ids, report, refine_kwargs)
-    if refine_kwargs.get("pool") is not None:
+    if args["pool"] is not None:
         return _refine_with_sequential_tries(motions, policy, retries, mode, seed, ids, report, on_retry, refine_kwargs)
     # one pool of worker processes for the first pass and every try: a try starts none of its own (on CPU a try of
     # two batches or more then simulates them in these processes too, as the first pass does)
