@@ -47,6 +47,9 @@
 #   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
 #          2026-12-24, which the bundled policy's own config does not have: continuing it on them, and on stiff3's
 #          contact; the plane stays the init policy's)
+#   slip   initw4 with --env.w-slip 0.5 (the contact-slip term, kernels/contact_slip.py, on the feet that touch the
+#          floor: for issue 6's Skate, the policy's feet slide while the reference's stand; tried before only on one
+#          walk on CPU; continuing the bundled policy keeps its contact and plane)
 #   initrr init with --env.max-root-drift-m 1.0 (training episodes judge the pose about the root and end only when
 #          the pelvis trails the reference by 1 m: for the dance clips that glide; refine keeps the paper's rule)
 # Settings, from the environment: MINUTES (training minutes of every run, default 5), WORLDS (per run, default
@@ -97,6 +100,7 @@ declare -A FLAGS=([base]="" [bf16]="--ppo.bf16" [kl10]="--ppo.desired-kl 0.1 $OL
                 [stiff4mm]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4 --env.floor-height-m 0.004"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [stiff3s16f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
+                [slip]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.w-slip 0.5"
                 [initrr]="--init $INIT --init-critic-iterations 20 --env.max-root-drift-m 1.0")
 CONFIGS=()
 for arm in "${ARMS[@]}"; do
