@@ -2,6 +2,7 @@
 contact reaches the simulation."""
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -66,3 +67,26 @@ def test_a_floor_height_is_set_only_when_given(tiny_checkpoint):
     kept = P.with_contact(policy, 0.0125, 3)
     assert kept.env_config.floor_height_m == policy.env_config.floor_height_m
     assert kept.env_config.floor_height_m != 0.004 and policy.env_config == before
+
+
+def test_the_solimp_argument_parses_and_rejects():
+    assert P.parse_solimp("policy") is None and P.parse_solimp("default") == ()
+    assert P.parse_solimp("0.99,0.999,0.001") == (0.99, 0.999, 0.001)
+    assert P.parse_solimp("0.9,0.95,0.001,0.5,2") == (0.9, 0.95, 0.001, 0.5, 2.0)
+    for bad in ("0.9,0.95", "0.9,1.5,0.001", "x,0.9,0.001", "0.9,0.95,0"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            P.parse_solimp(bad)
+
+
+def test_a_solimp_is_set_only_when_given_and_reaches_the_solver(tiny_checkpoint):
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.sim.env import build_env_worlds
+
+    policy = load_policy(tiny_checkpoint)
+    kept = P.with_contact(policy, 0.0083, 4)
+    assert kept.env_config.contact_solimp == policy.env_config.contact_solimp == ()
+    hard = P.with_contact(policy, 0.0083, 4, None, (0.95, 0.99, 0.001))
+    assert hard.env_config.contact_solimp == (0.95, 0.99, 0.001) and policy.env_config.contact_solimp == ()
+    worlds = build_env_worlds(dataclasses.replace(hard.env_config, world_count=1), device="cpu")
+    np.testing.assert_allclose(worlds.solver.mjw_model.geom_solimp.numpy().reshape(-1, 5)[:, :3],
+                               np.tile([0.95, 0.99, 0.001], (25, 1)), rtol=1e-6)

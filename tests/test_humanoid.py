@@ -447,6 +447,32 @@ def test_contact_timeconst_sets_every_contact_shape_and_its_solref(worlds):
         build_humanoid_worlds(1, device="cpu", contact_timeconst_s=0.0)
 
 
+def test_solimp_vector_pads_and_checks_its_values():
+    from morph_warp.sim.humanoid import solimp_vector
+
+    np.testing.assert_allclose(solimp_vector((0.99, 0.999, 0.001)), [0.99, 0.999, 0.001, 0.5, 2.0], rtol=1e-6)
+    np.testing.assert_allclose(solimp_vector([0.9, 0.95, 0.002, 0.3, 3]), [0.9, 0.95, 0.002, 0.3, 3.0], rtol=1e-6)
+    for bad in ((0.9, 0.95), (0.0, 0.9, 0.001), (0.9, 1.0, 0.001), (0.95, 0.9, 0.001), (0.9, 0.95, 0.0),
+                (0.9, 0.95, 0.001, 1.0, 2.0), (0.9, 0.95, 0.001, 0.5, 0.5)):
+        with pytest.raises(ValueError, match="solimp"):
+            solimp_vector(bad)
+
+
+def test_contact_solimp_reaches_every_geom_and_its_absence_keeps_mujocos(worlds):
+    """contact_solimp reaches every MuJoCo geom (the humanoid's and the plane's); without it they keep MuJoCo's
+    (0.9, 0.95, 0.001, 0.5, 2); a bad one is refused before the solver is built."""
+    from morph_warp.sim.humanoid import build_humanoid_worlds
+
+    hard = build_humanoid_worlds(1, device="cpu", gains="phc", contact_solimp=(0.99, 0.999, 0.001))
+    geom_solimp = hard.solver.mjw_model.geom_solimp.numpy().reshape(-1, 5)
+    assert len(geom_solimp) == hard.model.shape_count == 25
+    np.testing.assert_allclose(geom_solimp, np.tile([0.99, 0.999, 0.001, 0.5, 2.0], (25, 1)), rtol=1e-6)
+    default = worlds.solver.mjw_model.geom_solimp.numpy().reshape(-1, 5)
+    np.testing.assert_allclose(default, np.tile([0.9, 0.95, 0.001, 0.5, 2.0], (len(default), 1)), rtol=1e-6)
+    with pytest.raises(ValueError, match="solimp"):
+        build_humanoid_worlds(1, device="cpu", contact_solimp=(0.9, 1.2, 0.001))
+
+
 def test_the_mass_matrix_is_factorised_densely_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):
     """By default the humanoid's 75-DoF block of the mass matrix is factorised by one tile Cholesky a world of
     DENSE_FACTOR_BLOCK_DIM threads, not by MuJoCo Warp's sparse LDL (one launch per tree level, its choice above 64

@@ -123,6 +123,17 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
     c.integer("energy_grace_steps", 0)
     c.number("floor_height_m", -0.05, 0.05)
     c.number("contact_timeconst_s", 0, low_open=True)
+    solimp = c.value("contact_solimp")
+    if not isinstance(solimp, (tuple, list)) or not all(
+            isinstance(v, numbers.Real) and not isinstance(v, bool) for v in solimp):
+        c.fail("contact_solimp", f"must be numbers (dmin dmax width [midpoint power]) or empty, got {solimp!r}")
+    if len(solimp):
+        from morph_warp.sim.humanoid import solimp_vector
+
+        try:
+            solimp_vector(solimp)
+        except ValueError as err:
+            c.fail("contact_solimp", str(err).removeprefix("solimp "))
     c.number("float_window_s", 0)
     if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
         c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")

@@ -183,6 +183,14 @@ class EnvConfig:
     --env.substeps 4 (20 minutes, then 18 on the plane at 4 mm), 181 at 0.28 mm: the bundled one since 2026-12-25,
     whose saved config refine uses (see benchmarks/RESULTS.md)"""
 
+    contact_solimp: tuple[float, ...] = ()
+    """MuJoCo's impedance of the contacts with the floor, (dmin, dmax, width[, midpoint, power]) on every humanoid shape
+    and the plane (``sim.humanoid.solimp_vector``); empty: MuJoCo's (0.9, 0.95, 0.001, 0.5, 2), which every policy
+    trained so far had. The bundled policy's Penetrate on the accepted shared clips is single frames 10-17 mm deep, two
+    thirds of it at the toe boxes; a harder impedance does not help: refined with (0.95, 0.99, 0.001) and (0.99, 0.999,
+    0.001) it rose (shared 0.65 -> 0.74 and 0.73 mm, walks 0.12 -> 0.14), the walks' MPJPE by 0.7-1.1 mm, and a
+    humanoid held standing at 120 Hz rocked and sank up to 12 mm instead of 0.7 (benchmarks/RESULTS.md, "A harder
+    contact impedance")"""
     dense_mass_factor: bool = True
     """factorise the humanoid's mass matrix (one kinematic tree of 75 DoFs) with one dense tile Cholesky a world
     (``sim.humanoid.DENSE_FACTOR_BLOCK_DIM`` threads) instead of MuJoCo Warp's sparse LDL, which it uses for trees over
@@ -216,7 +224,8 @@ def build_env_worlds(config: EnvConfig, device=None):
     before the reference is known."""
     return build_humanoid_worlds(config.world_count, device=device, gains=config.gains, solver_options=config.solver_options,
                                  floor_height_m=config.floor_height_m, velocity_targets=config.velocity_feedforward,
-                                 contact_timeconst_s=config.contact_timeconst_s, dense_mass_factor=config.dense_mass_factor)
+                                 contact_timeconst_s=config.contact_timeconst_s, dense_mass_factor=config.dense_mass_factor,
+                                 contact_solimp=config.contact_solimp)
 
 
 def saved_env_values(values: dict | None) -> dict:

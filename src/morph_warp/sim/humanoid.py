@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -371,6 +372,29 @@ def share_identical_collision_rows(solver, world_count: int) -> tuple[str, ...]:
     return tuple(shared)
 
 
+def solimp_vector(values: Sequence[float]) -> np.ndarray:
+    """MuJoCo's solimp (dmin, dmax, width, midpoint, power) as a (5,) float32 array from 3 or 5 values.
+
+    The impedance d of a contact grows from ``dmin`` at no penetration to ``dmax`` at ``width`` metres of it (MuJoCo's
+    soft constraints: nearer 1 is harder). Three values keep MuJoCo's midpoint 0.5 and power 2.
+
+    Raises:
+        ValueError: not 3 or 5 values, dmin or dmax outside (0, 1), dmin > dmax, width <= 0, midpoint outside (0, 1)
+            or power < 1.
+    """
+    v = [float(x) for x in values]
+    if len(v) == 3:
+        v += [0.5, 2.0]
+    if len(v) != 5:
+        raise ValueError(f"solimp takes 3 or 5 values (dmin dmax width [midpoint power]), got {len(v)}")
+    dmin, dmax, width, midpoint, power = v
+    if not (0.0 < dmin <= dmax < 1.0):
+        raise ValueError(f"solimp needs 0 < dmin <= dmax < 1, got dmin {dmin:g}, dmax {dmax:g}")
+    if not width > 0.0 or not 0.0 < midpoint < 1.0 or not power >= 1.0:
+        raise ValueError(f"solimp needs width > 0, 0 < midpoint < 1 and power >= 1, got {width:g}, {midpoint:g}, {power:g}")
+    return np.array(v, np.float32)
+
+
 def build_humanoid_worlds(
     world_count: int,
     *,
@@ -383,6 +407,7 @@ def build_humanoid_worlds(
     share_collision_rows: bool = True,
     contact_timeconst_s: float | None = None,
     dense_mass_factor: bool = True,
+    contact_solimp: Sequence[float] = (),
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -406,6 +431,9 @@ def build_humanoid_worlds(
         dense_mass_factor: factorise the humanoid's mass matrix with one dense tile Cholesky instead of MuJoCo Warp's
             sparse LDL (:func:`dense_mass_factorization`, launched with :data:`DENSE_FACTOR_BLOCK_DIM` threads a
             world); the same physics, faster on CPU and on an H100 (``EnvConfig.dense_mass_factor``).
+        contact_solimp: MuJoCo's contact impedance (dmin, dmax, width[, midpoint, power]) of every shape, the
+            humanoid's and the plane's (:func:`solimp_vector`; ``EnvConfig.contact_solimp``). Empty: MuJoCo's default
+            (0.9, 0.95, 0.001, 0.5, 2).
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -420,6 +448,9 @@ def build_humanoid_worlds(
     scene.replicate(template, copy_count=world_count)
     scene.add_ground_plane(height=float(floor_height_m))
     model = scene.finalize(device=device)
+    if len(contact_solimp):
+        # SolverMuJoCo reads every shape's impedance from this model attribute when it builds the MuJoCo model
+        model.mujoco.geom_solimp.assign(np.tile(solimp_vector(contact_solimp), (model.shape_count, 1)))
     with warnings.catch_warnings():
         # Our SMPL body order is not depth first, which SolverMuJoCo flags as a possible source of
         # diverging kinematics; it maps bodies and DoFs correctly (tests/test_humanoid.py checks the
