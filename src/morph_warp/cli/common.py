@@ -2,8 +2,22 @@
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
+import tempfile
 from pathlib import Path
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's formatter that appends "(default: X)" to a flag's help, except where that says nothing or says it
+    twice: a required flag, a default of None, a help text that already names its default."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.required or action.default is None or action.default is argparse.SUPPRESS or "default" in text:
+            return text
+        return super()._get_help_string(action)
 
 
 def add_input_arguments(parser) -> None:
@@ -46,3 +60,27 @@ def progress(iterable, total: int, desc: str, min_items: int = 8):
     from tqdm import tqdm
 
     return tqdm(iterable, total=total, desc=desc, unit="clip", file=sys.stderr, disable=total < min_items, leave=False)
+
+
+def check_writable(path, flag: str, directory: bool = False) -> None:
+    """Refuse, before any work, an output that could not be written: InputError (exit 2) naming ``flag``.
+
+    ``path`` is a file to be written (``directory``: a folder to write files into); missing folders on its way are
+    fine (they are created when it is written), but the nearest existing one must be a folder that accepts a new file
+    (tried with a temporary file, removed at once: permissions, read-only and virtual file systems all show there)."""
+    from morph_warp.errors import InputError
+
+    path = Path(path)
+    if path.exists() and (path.is_dir() != directory):
+        raise InputError(path, f"{flag}: {'is not a directory' if directory else 'is a directory'}")
+    folder = path if directory and path.exists() else path.parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise InputError(path, f"{flag}: {folder} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".morph-warp-write-check.", dir=folder)
+    except OSError as err:
+        raise InputError(path, f"{flag}: cannot write in {folder} ({err.strerror or err})") from None
+    os.close(fd)
+    os.unlink(probe)

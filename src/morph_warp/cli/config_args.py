@@ -87,7 +87,7 @@ def _default_text(f: dataclasses.Field) -> str:
     else:
         return "required"
     if isinstance(value, (tuple, list)):
-        return "default: " + " ".join(map(str, value))
+        return "default: " + (" ".join(map(str, value)) if len(value) else "empty")
     if isinstance(value, dict):
         return "default: " + json.dumps(value)
     return f"default: {value}"
@@ -134,7 +134,8 @@ def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None 
         flag = flag_name(path)
         help_text = docs.get(f.name, "")
         default = f"default: {default_texts[path]}" if path in default_texts else _default_text(f)
-        help_text = f"{help_text} ({default})" if help_text else f"({default})"
+        if "default:" not in help_text:  # a docstring that names its default itself (e.g. "default: no limit") keeps it
+            help_text = f"{help_text} ({default})" if help_text else f"({default})"
         help_text = help_text.replace("%", "%%")
         kwargs = dict(dest=path.replace(".", _DEST_SEP), default=argparse.SUPPRESS, help=help_text)
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING

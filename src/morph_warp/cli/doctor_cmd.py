@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+
+from morph_warp.cli.common import DefaultsHelpFormatter
 
 HELP = "report versions, devices and the Warp kernel cache, and verify the bundled assets' checksums"
 
@@ -14,7 +15,7 @@ def add_parser(sub) -> None:
         "doctor",
         help=HELP,
         description=HELP + ". Exits 0 when every check passes, 2 with one line per failing check otherwise.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--json", metavar="OUT", default=None, help="also write the report as JSON")
     p.set_defaults(func=run)
@@ -22,8 +23,11 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from morph_warp.atomic import write_text_atomic
+    from morph_warp.cli.common import check_writable
     from morph_warp.doctor import format_report, run_doctor
 
+    if args.json:
+        check_writable(args.json, "--json")
     report = run_doctor()
     print(format_report(report))
     if args.json:

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
-from morph_warp.cli.common import add_input_arguments, expand_inputs, progress
+from morph_warp.cli.common import DefaultsHelpFormatter, add_input_arguments, check_writable, expand_inputs, progress
 
 HELP = "print Penetrate, Float, Skate, PFC, jitter, bone-length std (and MPJPE to --ref) per clip"
 
@@ -26,7 +25,7 @@ def add_parser(sub) -> None:
         help=HELP,
         description=HELP + ". Metrics are measured on the simulated humanoid's collision shapes posed by "
         "each motion (definitions: README, 'Metrics').",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("files", nargs="+", metavar="FILE", help="motion files or directories (any supported format)")
     p.add_argument("--ref", nargs="+", metavar="FILE", default=None,
@@ -53,8 +52,16 @@ def run(args) -> int:
     from morph_warp.cli.table import format_table
     from morph_warp.errors import InputError
     from morph_warp.metrics import motion_metrics, mpjpe_mm
+    from morph_warp.metrics.physical import MIN_FRAMES
+    from morph_warp.pipeline.train import check_device
 
+    if args.json:
+        check_writable(args.json, "--json")
+    check_device(args.device)
     clips = _read_all(expand_inputs(args.files), args.format, args.fps)
+    for clip in clips:
+        if clip.frame_count < MIN_FRAMES:
+            raise InputError(clip.name, f"clip has {clip.frame_count} frames; eval needs at least {MIN_FRAMES}")
     refs = _read_all(expand_inputs(args.ref), args.format, args.fps) if args.ref else None
     if refs is not None and len(refs) != len(clips):
         raise InputError("--ref", f"{len(refs)} reference clips for {len(clips)} input clips")

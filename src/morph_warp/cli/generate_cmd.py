@@ -3,7 +3,7 @@ generator-like artifacts."""
 
 from __future__ import annotations
 
-import argparse
+from morph_warp.cli.common import DefaultsHelpFormatter
 
 HELP = "generate procedural motion clips (walking, running, jumps, kicks, gestures, dance, ...) with text labels"
 
@@ -24,12 +24,12 @@ def add_parser(sub) -> None:
         description=HELP + ". Motions are joint rotations on the SMPL skeleton inside the simulated humanoid's "
         "joint limits, with planted feet and the body on the floor; artifacts are added afterwards and recorded "
         "per clip in manifest.json.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output directory (clips/ or joints/ + texts/, and manifest.json)")
     p.add_argument("--count", type=int, required=True, metavar="N", help="number of clips")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="set seed (clip i depends only on seed and i)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (clip i depends only on the seed and i)")
     p.add_argument("--labels", nargs="+", metavar="CATEGORY", default=None,
                    help="categories to draw from, uniformly (default: all): " + ", ".join(CATEGORIES))
     p.add_argument("--artifacts", nargs="+", metavar="SPEC", default=["none"], help=ARTIFACT_HELP)

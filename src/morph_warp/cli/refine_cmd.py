@@ -95,7 +95,7 @@ def add_parser(sub) -> None:
     p.add_argument("--bvh", metavar="DIR", default=None, help="also write one BVH file per selected motion into DIR")
     p.add_argument("--humanml3d", metavar="DIR", default=None,
                    help="also write the selected motions in HumanML3D layout (DIR/new_joints/NAME.npy at 20 fps, "
-                        "DIR/texts/NAME.txt with the condition, DIR/all.txt), ready for fine-tuning a generator")
+                        "DIR/texts/NAME.txt with the condition, empty without one, DIR/all.txt), ready for fine-tuning a generator")
     p.add_argument("--keep-convention", action="store_true",
                    help="write OUT and the USD stage Y-up when the inputs are Y-up files (HumanML3D, MDM, BVH); default Z-up")
     p.add_argument("--chunk-seconds", type=float, default=20.0, metavar="S",
@@ -120,6 +120,7 @@ def add_parser(sub) -> None:
 
 
 def _check_arguments(args) -> None:
+    from morph_warp.cli.common import check_writable
     from morph_warp.errors import InputError
     from morph_warp.pipeline.retry import check_retries
 
@@ -145,6 +146,11 @@ def _check_arguments(args) -> None:
     for flag, value in (("--bvh", args.bvh), ("--humanml3d", args.humanml3d)):
         if value is not None and Path(value).exists() and not Path(value).is_dir():
             raise InputError(value, f"{flag} must be a directory")
+    check_writable(args.out, "OUT")
+    for flag, value, directory in (("--json", args.json, False), ("--rerun", args.rerun, False), ("--usd", args.usd, False),
+                                   ("--bvh", args.bvh, True), ("--humanml3d", args.humanml3d, True)):
+        if value is not None:
+            check_writable(value, flag, directory)
 
 
 def _checkpoint(args) -> Path:

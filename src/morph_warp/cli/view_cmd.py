@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -35,4 +36,17 @@ def run(args) -> int:
         raise InputError(path, "no such file" if not path.exists() else "not a file")
     if path.suffix != ".rrd":
         raise InputError(path, "not a .rrd recording")
+    if not has_display():
+        raise InputError(path, "no display to open the viewer on (neither DISPLAY nor WAYLAND_DISPLAY is set); copy the "
+                               "file to a machine with one and run `rerun FILE.rrd` there (pip install rerun-sdk)")
     return subprocess.call(viewer_command(path))
+
+
+def has_display(environ=None, platform: str | None = None) -> bool:
+    """Whether a native viewer window can open: always on Windows and macOS, on Linux and other Unixes only with an X11
+    or Wayland display named in the environment."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform.startswith("win") or platform == "darwin":
+        return True
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))

@@ -36,8 +36,9 @@ def caption_line(text: str) -> str:
 
 def write_humanml3d(directory, motions, stems) -> list[Path]:
     """HumanML3D folder layout: ``new_joints/NAME.npy`` (T, 22, 3) float32 Y-up metres at 20 fps
-    (resampled when a clip has another rate), ``texts/NAME.txt`` (its condition; clips without one
-    get no text file) and ``all.txt`` (the names). Returns the files written."""
+    (resampled when a clip has another rate), ``texts/NAME.txt`` (its condition as one caption line; empty for a
+    clip without one, so that a loader that opens the text of every name in ``all.txt`` finds it and, as HumanML3D's
+    own loaders do with no caption, skips the clip) and ``all.txt`` (the names). Returns the files written."""
     from morph_warp.atomic import write_text_atomic
     from morph_warp.motion.formats import humanml3d
     from morph_warp.motion.resample import resample
@@ -47,10 +48,9 @@ def write_humanml3d(directory, motions, stems) -> list[Path]:
     for stem, m in zip(stems, motions):
         m20 = resample(m, humanml3d.DEFAULT_FPS) if abs(m.fps - humanml3d.DEFAULT_FPS) > 1e-9 else m
         written.append(humanml3d.write(directory / "new_joints" / f"{stem}.npy", [m20]))
-        if m.condition:
-            text_path = directory / "texts" / f"{stem}.txt"
-            write_text_atomic(text_path, caption_line(m.condition) + "\n")
-            written.append(text_path)
+        text_path = directory / "texts" / f"{stem}.txt"
+        write_text_atomic(text_path, caption_line(m.condition) + "\n" if m.condition else "")
+        written.append(text_path)
     write_text_atomic(directory / "all.txt", "".join(f"{s}\n" for s in stems))
     written.append(directory / "all.txt")
     return written

@@ -224,8 +224,8 @@ def check_device(device: str) -> None:
     from morph_warp.kernels.runtime import warp_device
 
     try:
+        warp_device(device)  # first: its message names the devices this machine has, torch's lists every device type
         torch.device(device)
-        warp_device(device)
     except (RuntimeError, ValueError) as err:
         raise InputError("--device", str(err).split("\n")[0]) from None
     if str(device).startswith("cuda") and not torch.cuda.is_available():
