@@ -52,12 +52,15 @@ def run(args) -> int:
     from morph_warp.cli.table import format_table
     from morph_warp.errors import InputError
     from morph_warp.metrics import motion_metrics, mpjpe_mm
+    from morph_warp.kernels.runtime import warp_device
     from morph_warp.metrics.physical import MIN_FRAMES
-    from morph_warp.pipeline.train import check_device
 
     if args.json:
         check_writable(args.json, "--json")
-    check_device(args.device)
+    try:
+        warp_device(args.device)  # the metric kernels' device: Warp's alone (no torch here)
+    except ValueError as err:
+        raise InputError("--device", str(err).split("\n")[0]) from None
     clips = _read_all(expand_inputs(args.files), args.format, args.fps)
     for clip in clips:
         if clip.frame_count < MIN_FRAMES:

@@ -209,20 +209,22 @@ def format_report(result) -> str:
 
 
 def run(args) -> int:
+    from morph_warp.pipeline.refine import default_batch
+
+    if args.batch is None:
+        args.batch = default_batch(args.device)
+    _check_arguments(args)  # before the heavy imports below (torch, Newton: seconds), so a bad flag is refused at once
+
     from tqdm import tqdm
 
     from morph_warp.cli.common import expand_inputs
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline import chunks, shards
-    from morph_warp.pipeline.refine import default_batch, input_up_axis, read_inputs
+    from morph_warp.pipeline.refine import input_up_axis, read_inputs
     from morph_warp.pipeline.refine_outputs import write_outputs
     from morph_warp.pipeline.retry import placements, refine_with_retries, retry_settings
     from morph_warp.pipeline.train import check_device
-
-    if args.batch is None:
-        args.batch = default_batch(args.device)
-    _check_arguments(args)
     shard = shards.parse_shard(args.shard) if args.shard is not None else shards.shard_from_env()
     if shard is not None:
         args.device = shards.local_device(args.device)
