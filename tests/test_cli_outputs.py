@@ -137,3 +137,19 @@ def test_humanml3d_export_writes_a_text_for_every_name_empty_without_a_condition
     assert (tmp_path / "texts" / "with.txt").read_text().split("#")[0] == clip.condition != ""
     assert (tmp_path / "texts" / "without.txt").read_text() == ""
     assert {p.name for p in written} == {"with.npy", "without.npy", "with.txt", "without.txt", "all.txt"}
+
+
+def test_a_shards_own_output_names_are_the_ones_checked(tmp_path, capsys):
+    (tmp_path / "o.shard-1-of-2.npz").mkdir()  # where shard 1 of 2 of OUT would go
+    assert main(["refine", str(SAMPLE), str(tmp_path / "o.npz"), "--device", "cpu", "--shard", "1/2"]) == 2
+    _one_line_error(capsys, "o.shard-1-of-2.npz", "is a directory")
+
+
+def test_check_writable_refuses_a_link_to_nothing_on_the_way(tmp_path):
+    from morph_warp.cli.common import check_writable
+    from morph_warp.errors import InputError
+
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "dir")
+    for path, directory in ((tmp_path / "dangling" / "o.npz", False), (tmp_path / "dangling" / "bvh", True)):
+        with pytest.raises(InputError, match="a link to nothing"):
+            check_writable(path, "OUT", directory)

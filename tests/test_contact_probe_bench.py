@@ -90,3 +90,12 @@ def test_a_solimp_is_set_only_when_given_and_reaches_the_solver(tiny_checkpoint)
     worlds = build_env_worlds(dataclasses.replace(hard.env_config, world_count=1), device="cpu")
     np.testing.assert_allclose(worlds.solver.mjw_model.geom_solimp.numpy().reshape(-1, 5)[:, :3],
                                np.tile([0.95, 0.99, 0.001], (25, 1)), rtol=1e-6)
+
+
+def test_a_toe_gain_scale_is_set_only_when_given(tiny_checkpoint):
+    from morph_warp.pipeline.policy import load_policy
+
+    policy = load_policy(tiny_checkpoint)
+    assert P.with_contact(policy, 0.0083, 4).env_config.toe_gain_scale == policy.env_config.toe_gain_scale == 1.0
+    soft = P.with_contact(policy, 0.0083, 4, None, None, 0.4)
+    assert soft.env_config.toe_gain_scale == 0.4 and policy.env_config.toe_gain_scale == 1.0

@@ -453,6 +453,7 @@ def test_solimp_vector_pads_and_checks_its_values():
     np.testing.assert_allclose(solimp_vector((0.99, 0.999, 0.001)), [0.99, 0.999, 0.001, 0.5, 2.0], rtol=1e-6)
     np.testing.assert_allclose(solimp_vector([0.9, 0.95, 0.002, 0.3, 3]), [0.9, 0.95, 0.002, 0.3, 3.0], rtol=1e-6)
     for bad in ((0.9, 0.95), (0.0, 0.9, 0.001), (0.9, 1.0, 0.001), (0.95, 0.9, 0.001), (0.9, 0.95, 0.0),
+                (0.9, 0.95, float("inf")), (0.9, 0.95, 0.001, 0.5, float("inf")),
                 (0.9, 0.95, 0.001, 1.0, 2.0), (0.9, 0.95, 0.001, 0.5, 0.5)):
         with pytest.raises(ValueError, match="solimp"):
             solimp_vector(bad)
@@ -471,6 +472,26 @@ def test_contact_solimp_reaches_every_geom_and_its_absence_keeps_mujocos(worlds)
     np.testing.assert_allclose(default, np.tile([0.9, 0.95, 0.001, 0.5, 2.0], (len(default), 1)), rtol=1e-6)
     with pytest.raises(ValueError, match="solimp"):
         build_humanoid_worlds(1, device="cpu", contact_solimp=(0.9, 1.2, 0.001))
+
+
+def test_toe_gain_scale_scales_the_toe_drives_alone_down_to_the_solver(worlds):
+    from morph_warp.sim.humanoid import TOE_BODIES, build_humanoid_worlds
+
+    soft = build_humanoid_worlds(1, device="cpu", gains="phc", toe_gain_scale=0.2)
+    toe_dofs = np.concatenate([np.arange(6 + 3 * (NAMES.index(n) - 1), 6 + 3 * NAMES.index(n)) for n in TOE_BODIES])
+    ke, ke0 = soft.model.joint_target_ke.numpy()[:75], worlds.model.joint_target_ke.numpy()[:75]
+    kd, kd0 = soft.model.joint_target_kd.numpy()[:75], worlds.model.joint_target_kd.numpy()[:75]
+    np.testing.assert_allclose(ke[toe_dofs], 0.2 * ke0[toe_dofs], rtol=1e-6)
+    np.testing.assert_allclose(kd[toe_dofs], 0.2 * kd0[toe_dofs], rtol=1e-6)
+    assert ke0[toe_dofs].min() == 500.0  # PHC's toe
+    others = np.setdiff1d(np.arange(75), toe_dofs)
+    np.testing.assert_array_equal(ke[others], ke0[others])
+    np.testing.assert_array_equal(kd[others], kd0[others])
+    # and MuJoCo's position actuators carry them: gain kp, bias -kp q - kd qd
+    gain = soft.solver.mjw_model.actuator_gainprm.numpy().reshape(-1, 10)[:, 0]
+    assert np.isclose(gain, 100.0).sum() == len(toe_dofs)  # no other PHC drive is at 100
+    with pytest.raises(ValueError, match="toe_gain_scale"):
+        build_humanoid_worlds(1, device="cpu", toe_gain_scale=0.0)
 
 
 def test_the_mass_matrix_is_factorised_densely_and_the_physics_is_that_of_the_sparse_path(worlds, newton_mods):

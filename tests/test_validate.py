@@ -73,6 +73,7 @@ ENV_CASES = [
     ("first_frame_share", 1.2, "--env.first-frame-share", "must be <= 1, got 1.2"),
     ("slip_gate", "stance", "--env.slip-gate", "must be 'contact' or 'reference', got 'stance'"),
     ("slip_stance_height_m", 0.0, "--env.slip-stance-height-m", "must be > 0, got 0.0"),
+    ("toe_gain_scale", 0.0, "--env.toe-gain-scale", "must be > 0, got 0.0"),
     ("contact_solimp", (0.9, 1.2, 0.001), "--env.contact-solimp",
      "needs 0 < dmin <= dmax < 1, got dmin 0.9, dmax 1.2"),
     ("contact_solimp", (0.9, 0.95), "--env.contact-solimp", "takes 3 or 5 values (dmin dmax width [midpoint power]), got 2"),

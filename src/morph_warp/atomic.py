@@ -9,7 +9,15 @@ from pathlib import Path
 
 
 def _umask() -> int:
-    """The process's file mode creation mask (read by setting it and putting it back)."""
+    """The process's file mode creation mask: on Linux read from /proc (no change to it), elsewhere by setting it and
+    putting it back (for a moment another thread's new file would get 022)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
@@ -26,7 +34,7 @@ def atomic_path(path, suffix: str | None = None):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix, dir=path.parent)
     os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; the file should get the mode open() would give it
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; give it the mode a newly created file gets
     try:
         yield Path(tmp)
         os.replace(tmp, path)

@@ -75,6 +75,8 @@ def check_writable(path, flag: str, directory: bool = False) -> None:
         raise InputError(path, f"{flag}: {'is not a directory' if directory else 'is a directory'}")
     folder = path if directory and path.exists() else path.parent
     while not folder.exists():
+        if folder.is_symlink():
+            raise InputError(path, f"{flag}: {folder} is a link to nothing")
         folder = folder.parent
     if not folder.is_dir():
         raise InputError(path, f"{flag}: {folder} is not a directory")

@@ -209,10 +209,17 @@ def format_report(result) -> str:
 
 
 def run(args) -> int:
+    from morph_warp.pipeline import shards
     from morph_warp.pipeline.refine import default_batch
 
     if args.batch is None:
         args.batch = default_batch(args.device)
+    shard = shards.parse_shard(args.shard) if args.shard is not None else shards.shard_from_env()
+    if shard is not None:  # a shard writes its own files: those are the ones to check
+        args.device = shards.local_device(args.device)
+        for name in ("out", "json", "rerun", "usd", "bvh", "humanml3d"):
+            if getattr(args, name) is not None:
+                setattr(args, name, str(shards.shard_path(getattr(args, name), *shard, directory=name in ("bvh", "humanml3d"))))
     _check_arguments(args)  # before the heavy imports below (torch, Newton: seconds), so a bad flag is refused at once
 
     from tqdm import tqdm
@@ -220,14 +227,12 @@ def run(args) -> int:
     from morph_warp.cli.common import expand_inputs
     from morph_warp.kernels.runtime import init_warp
     from morph_warp.pipeline.policy import load_policy
-    from morph_warp.pipeline import chunks, shards
+    from morph_warp.pipeline import chunks
     from morph_warp.pipeline.refine import input_up_axis, read_inputs
     from morph_warp.pipeline.refine_outputs import write_outputs
     from morph_warp.pipeline.retry import placements, refine_with_retries, retry_settings
     from morph_warp.pipeline.train import check_device
-    shard = shards.parse_shard(args.shard) if args.shard is not None else shards.shard_from_env()
-    if shard is not None:
-        args.device = shards.local_device(args.device)
+
     checkpoint = _checkpoint(args)
     init_warp()  # no Warp banner or module-load lines around the progress bar
     check_device(args.device)
@@ -246,9 +251,6 @@ def run(args) -> int:
                           * placements(args.retries, args.retry_mode, args.tau))
         motions = [motions[k] for k in indices]
         clip_ids = indices  # the retries' moves are drawn per clip of the whole input: the unsharded run's
-        for name in ("out", "json", "rerun", "usd", "bvh", "humanml3d"):
-            if getattr(args, name) is not None:
-                setattr(args, name, str(shards.shard_path(getattr(args, name), *shard, directory=name in ("bvh", "humanml3d"))))
         if not motions:
             from morph_warp import __version__
             from morph_warp.pipeline.refine import run_settings

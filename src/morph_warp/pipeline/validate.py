@@ -134,6 +134,7 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
             solimp_vector(solimp)
         except ValueError as err:
             c.fail("contact_solimp", str(err).removeprefix("solimp "))
+    c.number("toe_gain_scale", 0, low_open=True)
     c.number("float_window_s", 0)
     if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
         c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")

@@ -191,6 +191,13 @@ class EnvConfig:
     0.001) it rose (shared 0.65 -> 0.74 and 0.73 mm, walks 0.12 -> 0.14), the walks' MPJPE by 0.7-1.1 mm, and a
     humanoid held standing at 120 Hz rocked and sank up to 12 mm instead of 0.7 (benchmarks/RESULTS.md, "A harder
     contact impedance")"""
+    toe_gain_scale: float = 1.0
+    """factor on both PD gains of the two toe joints (SMPL's left/right_foot; the PHC table's 500/50, Morph's 200/20).
+    The toe boxes are light (about 0.25 kg) and their drives stiff, so a reference toe that points below the sole
+    presses the simulated toe into the floor: most of the bundled policy's Penetrate on the accepted shared clips is
+    single frames 10-17 mm deep at the toe boxes. Softer toes do not take it out: the bundled policy refined with 0.4
+    and 0.2 gave shared Penetrate 0.66 and 0.53 mm (0.65 at 1), the latter with 2 shared clips fewer accepted
+    (benchmarks/RESULTS.md, "Softer toe drives"). 1: the table's gains, which every policy trained with"""
     dense_mass_factor: bool = True
     """factorise the humanoid's mass matrix (one kinematic tree of 75 DoFs) with one dense tile Cholesky a world
     (``sim.humanoid.DENSE_FACTOR_BLOCK_DIM`` threads) instead of MuJoCo Warp's sparse LDL, which it uses for trees over
@@ -225,7 +232,7 @@ def build_env_worlds(config: EnvConfig, device=None):
     return build_humanoid_worlds(config.world_count, device=device, gains=config.gains, solver_options=config.solver_options,
                                  floor_height_m=config.floor_height_m, velocity_targets=config.velocity_feedforward,
                                  contact_timeconst_s=config.contact_timeconst_s, dense_mass_factor=config.dense_mass_factor,
-                                 contact_solimp=config.contact_solimp)
+                                 contact_solimp=config.contact_solimp, toe_gain_scale=config.toe_gain_scale)
 
 
 def saved_env_values(values: dict | None) -> dict:

@@ -29,6 +29,7 @@ SolverMuJoCo compiles this into the file's ``contype="1" conaffinity="0"``-equiv
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 import warnings
 from collections.abc import Sequence
@@ -171,6 +172,10 @@ def _shape_cfg(builder: newton.ModelBuilder, density: float, friction: np.ndarra
     return cfg
 
 
+TOE_BODIES = ("left_foot", "right_foot")
+"""the toe bodies (SMPL's foot joint is the toe base), whose drives ``toe_gain_scale`` scales"""
+
+
 def add_smpl_humanoid(
     builder: newton.ModelBuilder,
     *,
@@ -178,6 +183,7 @@ def add_smpl_humanoid(
     xform: wp.transform | None = None,
     spec: HumanoidSpec | None = None,
     velocity_targets: bool = False,
+    toe_gain_scale: float = 1.0,
 ) -> HumanoidLayout:
     """Add the SMPL humanoid to ``builder`` in SMPL body order, with PD drives on every hinge.
 
@@ -191,12 +197,19 @@ def add_smpl_humanoid(
             ``kp (q_target - q) + kd (qd_target - qd)``, the damping towards ``control.joint_target_qd``;
             SolverMuJoCo makes two actuators per DoF) instead of ``POSITION`` (``kp (q_target - q) - kd qd``).
             With zero velocity targets the two give the same torque.
+        toe_gain_scale: factor (> 0) on both gains of the two toe joints (SMPL's left/right_foot; see
+            ``EnvConfig.toe_gain_scale``).
 
     Returns:
         The :class:`HumanoidLayout` of the added humanoid.
     """
+    if not toe_gain_scale > 0:
+        raise ValueError(f"toe_gain_scale must be > 0, got {toe_gain_scale}")
     spec = spec if spec is not None else load_humanoid_spec()
     kp, kd = pd_gains(gains)
+    toes = [spec.names.index(name) for name in TOE_BODIES]
+    kp[toes] *= float(toe_gain_scale)
+    kd[toes] *= float(toe_gain_scale)
     n = spec.body_count
     base = wp.transform_identity() if xform is None else wp.transform(*xform)
     body_start, joint_start, shape_start = builder.body_count, builder.joint_count, builder.shape_count
@@ -383,6 +396,8 @@ def solimp_vector(values: Sequence[float]) -> np.ndarray:
             or power < 1.
     """
     v = [float(x) for x in values]
+    if not all(math.isfinite(x) for x in v):
+        raise ValueError(f"solimp values must be finite, got {values!r}")
     if len(v) == 3:
         v += [0.5, 2.0]
     if len(v) != 5:
@@ -408,6 +423,7 @@ def build_humanoid_worlds(
     contact_timeconst_s: float | None = None,
     dense_mass_factor: bool = True,
     contact_solimp: Sequence[float] = (),
+    toe_gain_scale: float = 1.0,
 ) -> HumanoidWorlds:
     """Replicate the humanoid into ``world_count`` worlds over a ground plane and build SolverMuJoCo.
 
@@ -434,6 +450,7 @@ def build_humanoid_worlds(
         contact_solimp: MuJoCo's contact impedance (dmin, dmax, width[, midpoint, power]) of every shape, the
             humanoid's and the plane's (:func:`solimp_vector`; ``EnvConfig.contact_solimp``). Empty: MuJoCo's default
             (0.9, 0.95, 0.001, 0.5, 2).
+        toe_gain_scale: see :func:`add_smpl_humanoid` (``EnvConfig.toe_gain_scale``).
     """
     if world_count < 1:
         raise ValueError(f"world_count must be >= 1, got {world_count}")
@@ -444,7 +461,8 @@ def build_humanoid_worlds(
         for builder in (template, scene):  # the humanoid's shapes copy the template's default, the plane the scene's
             builder.default_shape_cfg.ke = 1.0 / float(contact_timeconst_s) ** 2
             builder.default_shape_cfg.kd = 2.0 / float(contact_timeconst_s)
-    layout = add_smpl_humanoid(template, gains=gains, spec=spec, velocity_targets=velocity_targets)
+    layout = add_smpl_humanoid(template, gains=gains, spec=spec, velocity_targets=velocity_targets,
+                               toe_gain_scale=toe_gain_scale)
     scene.replicate(template, copy_count=world_count)
     scene.add_ground_plane(height=float(floor_height_m))
     model = scene.finalize(device=device)
