@@ -236,6 +236,11 @@ def test_generate_cli_humanml3d_and_workers_agree(tmp_path):
     ma = json.loads((a / "manifest.json").read_text())
     mb = json.loads((b / "manifest.json").read_text())
     assert ma["clips"] == mb["clips"]
+    # HumanML3D's layout, as refine --humanml3d writes it
+    names = [e["name"] for e in ma["clips"]]
+    assert (a / "all.txt").read_text().split() == names
+    assert sorted(p.name for p in (a / "new_joints").iterdir()) == [f"{n}.npy" for n in names]
+    assert [e["file"] for e in ma["clips"]] == [f"new_joints/{n}.npy" for n in names]
     for entry in ma["clips"]:
         ja, jb = np.load(a / entry["file"]), np.load(b / entry["file"])
         assert ja.dtype == np.float32 and ja.shape[1:] == (22, 3) and np.array_equal(ja, jb)

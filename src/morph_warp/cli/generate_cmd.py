@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
         formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="output directory (clips/ or joints/ + texts/, and manifest.json)")
+                   help="output directory (clips/, or HumanML3D's new_joints/ + texts/ + all.txt; and manifest.json)")
     p.add_argument("--count", type=int, required=True, metavar="N", help="number of clips")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (clip i depends only on the seed and i)")
     p.add_argument("--labels", nargs="+", metavar="CATEGORY", default=None,

@@ -4,10 +4,11 @@ Layout of ``out/``:
 
 - ``format="ours"``: ``clips/proc_<index:06d>.npz`` (morph-warp motion files, one clip each, with
   rotations and root translation unless ``bone_drift`` dropped them);
-- ``format="humanml3d"``: ``joints/proc_<index:06d>.npy`` (float32 (T, 22, 3), Y-up metres; the
-  format has no fps field and is read as 20 fps) and ``texts/proc_<index:06d>.txt`` (HumanML3D's
-  caption line ``caption#tokens#0.0#0.0``; the tokens are the caption's words tagged ``/OTHER``,
-  there is no part-of-speech tagger here);
+- ``format="humanml3d"``: HumanML3D's own layout, as ``morph-warp refine --humanml3d`` writes it:
+  ``new_joints/proc_<index:06d>.npy`` (float32 (T, 22, 3), Y-up metres; the format has no fps field and is read as
+  20 fps), ``texts/proc_<index:06d>.txt`` (HumanML3D's caption line ``caption#tokens#0.0#0.0``; the tokens are the
+  caption's words tagged ``/OTHER``, there is no part-of-speech tagger here) and ``all.txt`` (the names; until
+  2026-12-25 the joints went to ``joints/`` and there was no ``all.txt``);
 - ``manifest.json``: the settings and, per clip, ``file``, ``name``, ``label``, ``category``,
   ``artifacts`` (the records of ``morph_warp.motion.artifacts``), ``fps`` (the labelled rate),
   ``frames`` (and ``text`` for HumanML3D).
@@ -101,7 +102,7 @@ def write_clip(config: SetConfig, index: int) -> dict:
         rel = f"clips/{name}.npz"
         write_motions(out / rel, [motion], format="ours")
     else:
-        rel = f"joints/{name}.npy"
+        rel = f"new_joints/{name}.npy"
         write_motions(out / rel, [motion], format="humanml3d")
         text_rel = f"texts/{name}.txt"
         write_text_atomic(out / text_rel, f"{motion.condition}#{_tokens(motion.condition)}#0.0#0.0\n")
@@ -128,7 +129,7 @@ def generate_set(config: SetConfig, workers: int = 1, progress=None) -> dict:
     """
     config.check()
     out = Path(config.out)
-    (out / ("clips" if config.format == "ours" else "joints")).mkdir(parents=True, exist_ok=True)
+    (out / ("clips" if config.format == "ours" else "new_joints")).mkdir(parents=True, exist_ok=True)
     if config.format == "humanml3d":
         (out / "texts").mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -154,6 +155,8 @@ def generate_set(config: SetConfig, workers: int = 1, progress=None) -> dict:
         "clean_share": float(config.clean_share) if config.artifacts == "random" else None,
         "clips": entries,
     }
+    if config.format == "humanml3d":
+        write_text_atomic(out / "all.txt", "".join(f"{e['name']}\n" for e in entries))
     write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
     manifest["seconds_taken"] = time.perf_counter() - start
     return manifest
