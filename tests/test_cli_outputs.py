@@ -89,7 +89,7 @@ def test_eval_refuses_a_bad_device_a_short_clip_and_an_unwritable_json(tmp_path,
 
 def test_a_bad_device_names_this_machines_devices(capsys):
     from morph_warp.errors import InputError
-    from morph_warp.pipeline.train import check_device
+    from morph_warp.devices import check_device
 
     with pytest.raises(InputError, match="this machine has") as info:
         check_device("nonsense")

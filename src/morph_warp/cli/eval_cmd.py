@@ -52,15 +52,12 @@ def run(args) -> int:
     from morph_warp.cli.table import format_table
     from morph_warp.errors import InputError
     from morph_warp.metrics import motion_metrics, mpjpe_mm
-    from morph_warp.kernels.runtime import warp_device
+    from morph_warp.devices import check_warp_device
     from morph_warp.metrics.physical import MIN_FRAMES
 
     if args.json:
         check_writable(args.json, "--json")
-    try:
-        warp_device(args.device)  # the metric kernels' device: Warp's alone (no torch here)
-    except ValueError as err:
-        raise InputError("--device", str(err).split("\n")[0]) from None
+    check_warp_device(args.device)  # the metric kernels' device: Warp's alone (no torch here)
     clips = _read_all(expand_inputs(args.files), args.format, args.fps)
     for clip in clips:
         if clip.frame_count < MIN_FRAMES:

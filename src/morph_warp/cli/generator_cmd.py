@@ -105,7 +105,7 @@ def run_sample(args) -> int:
     from morph_warp.errors import InputError
     from morph_warp.generator.builtin import BuiltinGenerator
     from morph_warp.generator.conditions import procedural_conditions, read_prompts
-    from morph_warp.generator.pretrain import check_device
+    from morph_warp.devices import check_torch_device
     from morph_warp.motion.formats import write_motions
 
     if Path(args.out).suffix.lower() != ".npz":
@@ -117,7 +117,7 @@ def run_sample(args) -> int:
             raise InputError(flag, f"must be >= 0, got {v}")
     if args.batch < 1:
         raise InputError("--batch", f"must be >= 1, got {args.batch}")
-    check_device(args.device)
+    check_torch_device(args.device)
     prompts = read_prompts(args.prompts) if args.prompts else procedural_conditions(args.count, args.prompt_seed)
     gen = BuiltinGenerator.load(args.generator, device=args.device)
     motions = gen.sample(prompts, seed=args.seed, batch=args.batch)
@@ -154,12 +154,12 @@ def run_finetune(args) -> int:
     from morph_warp.errors import InputError
     from morph_warp.generator.builtin import BuiltinGenerator
     from morph_warp.generator.finetune import FinetuneConfig, check, finetune
-    from morph_warp.generator.pretrain import check_device
+    from morph_warp.devices import check_torch_device
     from morph_warp.pipeline.config_dicts import config_from_dict
 
     cfg = config_from_dict(FinetuneConfig, None, overrides_from_args(args, args.config_paths).get("finetune"))
     check(cfg, "--finetune.")
-    check_device(args.device)
+    check_torch_device(args.device)
     if Path(args.out).is_dir():
         raise InputError(args.out, "is a directory; give the generator file to write (.pt)")
     gen = BuiltinGenerator.load(args.generator, device=args.device)

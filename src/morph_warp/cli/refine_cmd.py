@@ -126,8 +126,6 @@ def _check_arguments(args) -> None:
 
     if Path(args.out).suffix.lower() != ".npz":
         raise InputError(args.out, "OUT must be a .npz file")
-    if Path(args.out).is_dir():
-        raise InputError(args.out, "OUT is a directory")
     if not (math.isfinite(args.tau) and args.tau >= 0):
         raise InputError("--tau", f"must be a number >= 0, got {args.tau}")
     if args.batch < 1:
@@ -143,10 +141,7 @@ def _check_arguments(args) -> None:
         raise InputError(args.rerun, "the --rerun recording must be a .rrd file")
     if args.usd is not None and Path(args.usd).suffix.lower() not in (".usda", ".usdc", ".usd"):
         raise InputError(args.usd, "the --usd file must end in .usda, .usdc or .usd")
-    for flag, value in (("--bvh", args.bvh), ("--humanml3d", args.humanml3d)):
-        if value is not None and Path(value).exists() and not Path(value).is_dir():
-            raise InputError(value, f"{flag} must be a directory")
-    check_writable(args.out, "OUT")
+    check_writable(args.out, "OUT")  # also: OUT is no directory, --bvh and --humanml3d are no files
     for flag, value, directory in (("--json", args.json, False), ("--rerun", args.rerun, False), ("--usd", args.usd, False),
                                    ("--bvh", args.bvh, True), ("--humanml3d", args.humanml3d, True)):
         if value is not None:
@@ -231,7 +226,7 @@ def run(args) -> int:
     from morph_warp.pipeline.refine import input_up_axis, read_inputs
     from morph_warp.pipeline.refine_outputs import write_outputs
     from morph_warp.pipeline.retry import placements, refine_with_retries, retry_settings
-    from morph_warp.pipeline.train import check_device
+    from morph_warp.devices import check_device
 
     checkpoint = _checkpoint(args)
     init_warp()  # no Warp banner or module-load lines around the progress bar

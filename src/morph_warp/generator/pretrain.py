@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from morph_warp.devices import check_torch_device
 from morph_warp.errors import InputError
 from morph_warp.generator.model import ModelConfig
 
@@ -68,21 +69,9 @@ def check(cfg: PretrainConfig) -> None:
         cfg.model.check()
     except ValueError as err:
         raise InputError("--model", str(err)) from None
-    check_device(cfg.device)
+    check_torch_device(cfg.device)
     if Path(cfg.out).is_dir():
         raise InputError(cfg.out, "is a directory; give the generator file to write (.pt)")
-
-
-def check_device(device: str) -> None:
-    """InputError on ``--device`` unless torch can use it."""
-    import torch
-
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, ValueError) as err:
-        raise InputError("--device", str(err).split("\n")[0]) from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError("--device", "this torch build has no CUDA")
 
 
 def pretraining_set(cfg: PretrainConfig, progress=None) -> list:

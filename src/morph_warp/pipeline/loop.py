@@ -132,8 +132,8 @@ class LoopConfig:
 
 def check(cfg: LoopConfig) -> None:
     """InputError naming the flag of the first unusable setting (before anything is written)."""
+    from morph_warp.devices import check_device
     from morph_warp.generator.finetune import check as check_finetune
-    from morph_warp.pipeline.train import check_device
 
     for name, low in (("rounds", 1), ("samples", 1), ("heldout", 1), ("batch", 1), ("sample_batch", 1),
                       ("pretrain_clips", 2), ("pretrain_steps", 1), ("retries", 0)):

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from morph_warp.motion.formats.humanml3d import caption_line
 from morph_warp.pipeline.names import unique_names
 
 if TYPE_CHECKING:
@@ -20,18 +21,6 @@ def file_stems(names) -> list[str]:
     """Unique, filesystem-safe file stems for clip names (other characters become ``_``)."""
     return unique_names(re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or f"clip{i:04d}"
                         for i, name in enumerate(names))
-
-
-def caption_line(text: str) -> str:
-    """One HumanML3D ``texts/NAME.txt`` line: ``caption#tokens#0.0#0.0`` (the whole clip).
-
-    HumanML3D tags each token with its part of speech (``word/POS``); we have no tagger, so tokens
-    are the caption's lower-cased words tagged ``OTHER`` (the tag HumanML3D's loaders use for words
-    outside their part-of-speech list).
-    """
-    caption = " ".join(str(text).replace("#", " ").split())
-    tokens = " ".join(f"{w}/OTHER" for w in re.findall(r"[a-z0-9']+", caption.lower()))
-    return f"{caption}#{tokens}#0.0#0.0"
 
 
 def write_humanml3d(directory, motions, stems) -> list[Path]:

@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from morph_warp.devices import check_device
 from morph_warp.errors import InputError
 from morph_warp.prior.train import VAEConfig
 from morph_warp.rl.config import PPOConfig
@@ -215,21 +216,6 @@ def _check(cfg: TrainConfig) -> None:
     if not cfg.resume and (out / CHECKPOINT_NAME).exists():
         raise InputError(out / CHECKPOINT_NAME, "exists: pass --resume to continue that run, or choose another --out")
     check_device(cfg.device)
-
-
-def check_device(device: str) -> None:
-    """Refuse a device that torch or Warp cannot use (InputError on ``--device``)."""
-    import torch
-
-    from morph_warp.kernels.runtime import warp_device
-
-    try:
-        warp_device(device)  # first: its message names the devices this machine has, torch's lists every device type
-        torch.device(device)
-    except (RuntimeError, ValueError) as err:
-        raise InputError("--device", str(err).split("\n")[0]) from None
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise InputError("--device", "this torch build has no CUDA")
 
 
 def init_policy_path(value: str) -> Path:

@@ -8,6 +8,7 @@ file does not say, so 20 is the default. Reading converts to our Z-up frame with
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,18 @@ from morph_warp.motion.motion import Motion
 from morph_warp.motion.skeleton import HUMANML3D_JOINT_COUNT
 
 DEFAULT_FPS = 20.0
+
+
+def caption_line(text: str) -> str:
+    """One HumanML3D ``texts/NAME.txt`` line: ``caption#tokens#0.0#0.0`` (the whole clip).
+
+    HumanML3D tags each token with its part of speech (``word/POS``); we have no tagger, so tokens
+    are the caption's lower-cased words tagged ``OTHER`` (the tag HumanML3D's loaders use for words
+    outside their part-of-speech list).
+    """
+    caption = " ".join(str(text).replace("#", " ").split())
+    tokens = " ".join(f"{w}/OTHER" for w in re.findall(r"[a-z0-9']+", caption.lower()))
+    return f"{caption}#{tokens}#0.0#0.0"
 
 
 def joints_from_yup(path, joints_yup, fps: float, name: str, condition: str, source: dict) -> Motion:

@@ -20,7 +20,6 @@ Every file is written atomically (temporary file, then rename). Clip ``i`` depen
 from __future__ import annotations
 
 import json
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 from morph_warp.atomic import write_text_atomic
 from morph_warp.motion.artifacts import apply_artifacts, random_artifacts
 from morph_warp.motion.formats import write_motions
+from morph_warp.motion.formats.humanml3d import caption_line
 from morph_warp.motion.procedural.compose import CATEGORIES, GENERATOR, generate_clip
 
 FORMATS = ("ours", "humanml3d")
@@ -76,11 +76,6 @@ class SetConfig:
             raise ValueError(f"count must be >= 1, got {self.count}")
 
 
-def _tokens(caption: str) -> str:
-    words = re.findall(r"[a-z0-9']+", caption.lower())
-    return " ".join(f"{w}/OTHER" for w in words)
-
-
 def make_clip(config: SetConfig, index: int):
     """Clip ``index`` of the set with its artifacts applied -> (Motion, artifact dict)."""
     motion = generate_clip(config.seed, index, config.categories, config.seconds, config.fps)
@@ -105,7 +100,7 @@ def write_clip(config: SetConfig, index: int) -> dict:
         rel = f"new_joints/{name}.npy"
         write_motions(out / rel, [motion], format="humanml3d")
         text_rel = f"texts/{name}.txt"
-        write_text_atomic(out / text_rel, f"{motion.condition}#{_tokens(motion.condition)}#0.0#0.0\n")
+        write_text_atomic(out / text_rel, caption_line(motion.condition) + "\n")
         entry["text"] = text_rel
     entry["file"] = rel
     return entry
