@@ -44,6 +44,13 @@
 #          0.27 held-out but the walks' MPJPE rose to 40.6 mm, benchmarks/RESULTS.md "The floor plane raised"; this
 #          arm trains on that plane: 18 minutes from stiff_418 gave the bundled policy of 2026-12-25, whose own config
 #          has this contact and plane, so `init` continues it on them; stiff_418.pt is in git commit 43901b6)
+#   plane5 init with --motion-weights 4 4 1 --env.floor-height-m 0.005 (the bundled policy continued on its contact with
+#          the plane 1 mm higher: refined on it untrained, the shared clips' Penetrate fell 0.65 -> 0.51 mm but one shared
+#          clip and one walk were lost, benchmarks/RESULTS.md "refined on a plane 1 mm higher"; trained on it, as the 4 mm
+#          plane only worked that way)
+#   shared16 init with --motion-weights 16 16 1 (the shared dance and text clips weighted 4 times initw4's 4 against
+#          each procedural clip's 1, before the hard-negative weights: for the shared clips' IFR and MPJPE, which
+#          initw4's weights moved 7 -> 8 of 14; the bundled policy's contact and plane)
 #   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
 #          2026-12-24, which the bundled policy's own config does not have: continuing it on them, and on stiff3's
 #          contact; the plane stays the init policy's)
@@ -98,6 +105,8 @@ declare -A FLAGS=([base]="" [bf16]="--ppo.bf16" [kl10]="--ppo.desired-kl 0.1 $OL
                 [initw4]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1"
                 [stiff]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4"
                 [stiff4mm]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4 --env.floor-height-m 0.004"
+                [plane5]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.floor-height-m 0.005"
+                [shared16]="--init $INIT --init-critic-iterations 20 --motion-weights 16 16 1"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [stiff3s16f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
                 [slip]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.w-slip 0.5"
