@@ -8,7 +8,10 @@ signed mean error along the reference's direction of travel (negative: it trails
 body's offset from the pelvis against the reference's: posture and heading, not drift) and the same after turning
 the simulated offsets by the turn between the two hip axes (posture alone); the global MPJPE in the first and last
 quarter of the frames it ran (drift grows over a clip); the lateness L (frames) for which the simulation at frame t
-is nearest the reference at t - L (-2..4); and over all clips the five bodies with the largest mean error. Writes ``benchmarks/results/<--name>.json`` and prints a table.
+is nearest the reference at t - L (-2..4); and over all clips the five bodies with the largest mean error. With
+``--bin-seconds S`` also the error in time: the global MPJPE in consecutive windows of S seconds beside the
+reference pelvis's horizontal speed (m/s) in each, and the window with the largest error (e.g. a gait start, where
+the reference accelerates from standing). Writes ``benchmarks/results/<--name>.json`` and prints a table.
 """
 
 from __future__ import annotations
@@ -65,6 +68,27 @@ def best_lag_frames(sim_pos: np.ndarray, ref_pos: np.ndarray, lags=range(-2, 5),
     return best
 
 
+def time_profile(sim_pos: np.ndarray, ref_pos: np.ndarray, frames_per_bin: int) -> dict:
+    """The error in time of one simulated clip.
+
+    Args:
+        sim_pos, ref_pos: (F, 24, 3) simulated and reference body origins of the same frames, world Z-up, m.
+        frames_per_bin: frames per window (>= 1); the last window may be shorter.
+
+    Returns:
+        dict: ``mpjpe_mm`` (the global MPJPE of each window, mm), ``ref_step_m`` (the reference pelvis's mean
+        horizontal step from the frame before, in each window, m a frame: times the frame rate for m/s; 0 for the
+        first frame), ``worst_bin`` (index of the window with the largest error).
+    """
+    err = np.linalg.norm(sim_pos - ref_pos, axis=-1).mean(-1)  # (F,)
+    step = np.zeros(len(ref_pos))
+    step[1:] = np.linalg.norm(np.diff(ref_pos[:, 0, :2], axis=0), axis=-1)
+    starts = range(0, len(err), frames_per_bin)
+    mpjpe = [1000 * float(err[i:i + frames_per_bin].mean()) for i in starts]
+    speed = [float(step[i:i + frames_per_bin].mean()) for i in starts]
+    return {"mpjpe_mm": mpjpe, "ref_step_m": speed, "worst_bin": int(np.argmax(mpjpe))}
+
+
 def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -> dict:
     """Error split of one simulated clip.
 
@@ -101,8 +125,13 @@ def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     _report.add_rollout_arguments(ap)
+    ap.add_argument("--bin-seconds", type=float, default=None,
+                    help="also print and keep each clip's MPJPE in windows of this many seconds, beside the reference "
+                         "pelvis's speed (default: off)")
     ap.add_argument("--name", default="error_breakdown", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args()
+    if args.bin_seconds is not None and not args.bin_seconds > 0:
+        ap.error("--bin-seconds must be > 0")
 
     from morph_warp.motion.skeleton import smpl_skeleton
 
@@ -127,11 +156,28 @@ def main() -> int:
                 + [f"{np.mean([c['lag_frames'] for c in clips.values()]):.1f}"])
     _report.print_table(["clip", "completed", "survived", "MPJPE mm", "pelvis xy", "pelvis z", "pelvis along travel",
                          "root-relative", "posture (yaw aligned)", "first quarter", "last quarter", "lag (frames)"], rows)
+    if args.bin_seconds is not None:
+        hz = policy.env_config.control_hz
+        per_bin = max(1, int(round(args.bin_seconds * hz)))
+        seconds = per_bin / hz
+        profile_rows = []
+        for name, sim in zip(reference.names, sims):
+            frames = sim.body_q.shape[0]
+            tp = time_profile(sim.body_q[:, :, :3].astype(np.float64), sim.reference_pos[:frames].astype(np.float64), per_bin)
+            tp["ref_speed_m_s"] = [v * hz for v in tp.pop("ref_step_m")]
+            tp["bin_seconds"] = seconds
+            clips[name]["time_profile"] = tp
+            w = tp["worst_bin"]
+            profile_rows.append([name, f"{w * seconds:.2f}-{(w + 1) * seconds:.2f}", f"{tp['mpjpe_mm'][w]:.1f}",
+                                 " ".join(f"{v:.0f}" for v in tp["mpjpe_mm"]),
+                                 " ".join(f"{v:.1f}" for v in tp["ref_speed_m_s"])])
+        _report.print_table(["clip", "worst window s", "its MPJPE mm", f"MPJPE mm per {seconds:g} s",
+                             "reference pelvis speed m/s per window"], profile_rows)
     body_mean = np.mean(per_body, axis=0)
     worst = [(names[i], round(float(body_mean[i]), 1)) for i in np.argsort(-body_mean)[:5]]
     print("largest mean error by body (mm): " + ", ".join(f"{n} {v}" for n, v in worst))
     payload = {"benchmark": "error_breakdown", **_report.environment(args.device),
-               "settings": {"checkpoint": Path(args.checkpoint).name, "batch": args.batch,
+               "settings": {"checkpoint": Path(args.checkpoint).name, "batch": args.batch, "bin_seconds": args.bin_seconds,
                             "motions": [Path(p).name for p in args.motions]},
                "mean_mm": mean, "worst_bodies_mm": worst, "body_names": names,
                "per_body_mean_mm": body_mean.tolist(), "clips": clips}

@@ -51,6 +51,10 @@
 #   shared16 init with --motion-weights 16 16 1 (the shared dance and text clips weighted 4 times initw4's 4 against
 #          each procedural clip's 1, before the hard-negative weights: for the shared clips' IFR and MPJPE, which
 #          initw4's weights moved 7 -> 8 of 14; the bundled policy's contact and plane)
+#   f25    init with --motion-weights 4 4 1 --env.first-frame-share 0.25 (a quarter of the episodes start at frame 0,
+#          as refine does, which the from-scratch defaults have had since 2026-12-24 and the bundled policy's own
+#          config has not (0): the clean walks over 40 mm lose it in their gait start, benchmarks/RESULTS.md "The
+#          clean walks' error in time")
 #   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
 #          2026-12-24, which the bundled policy's own config does not have: continuing it on them, and on stiff3's
 #          contact; the plane stays the init policy's)
@@ -107,6 +111,7 @@ declare -A FLAGS=([base]="" [bf16]="--ppo.bf16" [kl10]="--ppo.desired-kl 0.1 $OL
                 [stiff4mm]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0083 --env.substeps 4 --env.floor-height-m 0.004"
                 [plane5]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.floor-height-m 0.005"
                 [shared16]="--init $INIT --init-critic-iterations 20 --motion-weights 16 16 1"
+                [f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.first-frame-share 0.25"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [stiff3s16f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
                 [slip]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.w-slip 0.5"

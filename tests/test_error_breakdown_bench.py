@@ -63,3 +63,20 @@ def test_a_trailing_body_is_late_and_behind():
     per_frame = 2.0 / 59  # metres the pelvis travels per frame
     assert b["pelvis_along"] == pytest.approx(-1000 * 2 * per_frame * 58 / 60, rel=1e-6)
     assert E.best_lag_frames(ref, ref) == 0
+
+
+def test_the_time_profile_finds_the_window_where_the_error_is_and_the_reference_speed():
+    ref = _poses(frames=40)  # the pelvis walks 2 m in 39 steps
+    sim = ref.copy()
+    sim[20:30] += np.array([0.0, 0.0, 0.08])  # 80 mm high in frames 20-29 only
+    tp = E.time_profile(sim, ref, frames_per_bin=10)
+    assert tp["worst_bin"] == 2
+    assert tp["mpjpe_mm"] == pytest.approx([0.0, 0.0, 80.0, 0.0], abs=1e-9)
+    step = 2.0 / 39
+    assert tp["ref_step_m"][1] == pytest.approx(step) and tp["ref_step_m"][0] == pytest.approx(step * 9 / 10)
+
+
+def test_the_time_profile_keeps_a_short_last_window():
+    ref = _poses(frames=25)
+    tp = E.time_profile(ref + 0.01, ref, frames_per_bin=10)
+    assert len(tp["mpjpe_mm"]) == 3 and tp["mpjpe_mm"][2] == pytest.approx(1000 * np.sqrt(3) * 0.01)
