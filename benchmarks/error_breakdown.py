@@ -78,7 +78,7 @@ def time_profile(sim_pos: np.ndarray, ref_pos: np.ndarray, frames_per_bin: int) 
     Returns:
         dict: ``mpjpe_mm`` (the global MPJPE of each window, mm), ``ref_step_m`` (the reference pelvis's mean
         horizontal step from the frame before, in each window, m a frame: times the frame rate for m/s; 0 for the
-        first frame), ``worst_bin`` (index of the window with the largest error).
+        first frame), ``worst_bin`` (index of the window with the largest error; None for no frames).
     """
     err = np.linalg.norm(sim_pos - ref_pos, axis=-1).mean(-1)  # (F,)
     step = np.zeros(len(ref_pos))
@@ -86,7 +86,7 @@ def time_profile(sim_pos: np.ndarray, ref_pos: np.ndarray, frames_per_bin: int) 
     starts = range(0, len(err), frames_per_bin)
     mpjpe = [1000 * float(err[i:i + frames_per_bin].mean()) for i in starts]
     speed = [float(step[i:i + frames_per_bin].mean()) for i in starts]
-    return {"mpjpe_mm": mpjpe, "ref_step_m": speed, "worst_bin": int(np.argmax(mpjpe))}
+    return {"mpjpe_mm": mpjpe, "ref_step_m": speed, "worst_bin": int(np.argmax(mpjpe)) if mpjpe else None}
 
 
 def breakdown(sim_pos: np.ndarray, ref_pos: np.ndarray, left: int, right: int) -> dict:
@@ -130,8 +130,8 @@ def main() -> int:
                          "pelvis's speed (default: off)")
     ap.add_argument("--name", default="error_breakdown", help="results file benchmarks/results/NAME.json")
     args = ap.parse_args()
-    if args.bin_seconds is not None and not args.bin_seconds > 0:
-        ap.error("--bin-seconds must be > 0")
+    if args.bin_seconds is not None and not (np.isfinite(args.bin_seconds) and args.bin_seconds > 0):
+        ap.error("--bin-seconds must be a finite number > 0")
 
     from morph_warp.motion.skeleton import smpl_skeleton
 
@@ -168,6 +168,8 @@ def main() -> int:
             tp["bin_seconds"] = seconds
             clips[name]["time_profile"] = tp
             w = tp["worst_bin"]
+            if w is None:
+                continue
             profile_rows.append([name, f"{w * seconds:.2f}-{(w + 1) * seconds:.2f}", f"{tp['mpjpe_mm'][w]:.1f}",
                                  " ".join(f"{v:.0f}" for v in tp["mpjpe_mm"]),
                                  " ".join(f"{v:.1f}" for v in tp["ref_speed_m_s"])])

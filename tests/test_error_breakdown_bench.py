@@ -80,3 +80,26 @@ def test_the_time_profile_keeps_a_short_last_window():
     ref = _poses(frames=25)
     tp = E.time_profile(ref + 0.01, ref, frames_per_bin=10)
     assert len(tp["mpjpe_mm"]) == 3 and tp["mpjpe_mm"][2] == pytest.approx(1000 * np.sqrt(3) * 0.01)
+
+
+def test_the_time_profile_speed_is_the_reference_pelvis_horizontal_step_alone():
+    """The reference pelvis also bobs up and down, another body moves on its own and the simulation drifts sideways:
+    none of it is in the speed, which is the reference pelvis's horizontal step."""
+    frames = 40
+    ref = _poses(frames=frames)
+    t = np.arange(frames)
+    ref[:, 0, 2] += 0.05 * np.sin(t)  # vertical pelvis motion: not horizontal speed
+    ref[:, 5, :2] += np.stack([0.1 * t, -0.07 * t], -1)  # body 5 walks off on its own
+    sim = ref.copy()
+    sim[:, :, 1] += 0.01 * t[:, None]  # the simulation drifts along y, more every frame
+    tp = E.time_profile(sim, ref, frames_per_bin=10)
+    step = 2.0 / 39
+    assert tp["ref_step_m"][1:] == pytest.approx([step] * 3)
+    expected = 1000 * np.array([np.mean(0.01 * t[i:i + 10]) for i in range(0, frames, 10)])
+    assert tp["mpjpe_mm"] == pytest.approx(expected.tolist())
+    assert tp["worst_bin"] == 3
+
+
+def test_the_time_profile_of_no_frames_has_no_worst_window():
+    empty = np.zeros((0, 24, 3))
+    assert E.time_profile(empty, empty, frames_per_bin=5) == {"mpjpe_mm": [], "ref_step_m": [], "worst_bin": None}
