@@ -521,3 +521,34 @@ def test_view_refuses_a_missing_file_and_finds_the_viewer(tmp_path, capsys):
     cmd = viewer_command(tmp_path / "x.rrd")
     assert cmd[-1] == str(tmp_path / "x.rrd")
     assert Path(cmd[0]).name.startswith("rerun") or cmd[1:3] == ["-m", "rerun"]
+
+
+def test_a_tuple_flag_that_defaults_to_empty_takes_none_for_empty():
+    import argparse
+
+    from morph_warp.cli.config_args import add_dataclass_arguments, overrides_from_args
+    from morph_warp.pipeline.config_dicts import config_from_dict
+    from morph_warp.pipeline.train import TrainConfig
+
+    p = argparse.ArgumentParser()
+    paths = add_dataclass_arguments(p, TrainConfig)
+    base = ["--motions", "a", "--out", "o"]
+    over = overrides_from_args(p.parse_args(base + ["--env.contact-solimp", "none"]), paths)
+    assert over["env"] == {"contact_solimp": []}
+    assert config_from_dict(TrainConfig, {"env": {"contact_solimp": [0.9, 0.95, 0.001]}}, over).env.contact_solimp == ()
+    over = overrides_from_args(p.parse_args(base + ["--env.contact-solimp", "0.9", "0.95", "0.001"]), paths)
+    assert over["env"] == {"contact_solimp": [0.9, 0.95, 0.001]}
+    for bad in (["--env.contact-solimp", "0.9", "none"], ["--ppo.actor-hidden", "none"]):  # not alone; not empty by default
+        with pytest.raises(SystemExit):
+            p.parse_args(base + bad)
+
+
+def test_train_refuses_none_among_values_in_one_line(tmp_path, capsys):
+    argv = ["train", "--motions", SAMPLE, "--out", str(tmp_path / "run"), "--iterations", "1",
+            "--env.contact-solimp", "0.9", "none"]
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "--env.contact-solimp: 'none' stands alone" in err
+    assert not (tmp_path / "run").exists()

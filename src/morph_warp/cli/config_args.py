@@ -7,7 +7,8 @@ type is itself a dataclass becomes a group of flags prefixed with its name and a
 the class body (the cleanrl convention), followed by its default.
 
 Value syntax by field type: ``int``/``float``/``str`` one value; ``bool`` a pair ``--x`` /
-``--no-x``; ``X | None`` one value or ``none``; ``tuple[int, ...]`` one or more values; ``dict``
+``--no-x``; ``X | None`` one value or ``none``; ``tuple[int, ...]`` one or more values (``none`` for empty where the
+default is empty); ``dict``
 a JSON object; ``field(metadata={"metavar": "PATH"})`` names a flag's value in the usage line.
 Flags default to "not given" (``argparse.SUPPRESS``), so :func:`overrides_from_args` returns only
 what the user typed (a resumed run starts from its saved configs and applies those), and
@@ -67,6 +68,17 @@ def _scalar_parser(tp, optional: bool, flag: str):
 
     parse.__name__ = getattr(tp, "__name__", "value")  # argparse names the type in its error message
     return parse
+
+
+class _ValuesOrNone(argparse.Action):
+    """Stores a tuple flag's values, or an empty list for a lone ``none``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if any(v is None for v in values):
+            if len(values) > 1:
+                parser.error(f"{option_string}: 'none' stands alone")
+            values = []
+        setattr(namespace, self.dest, values)
 
 
 def _parse_json_object(text: str) -> dict:
@@ -147,7 +159,12 @@ def add_dataclass_arguments(parser, cls, prefix: str = "", aliases: dict | None 
         elif origin in (tuple, list):
             args = typing.get_args(tp)
             inner = args[0] if args else str
-            kwargs.update(nargs="+", type=_scalar_parser(inner, False, flag), metavar=inner.__name__.upper())
+            # a field that defaults to empty takes 'none' for empty, so a flag can undo a saved value (--init)
+            can_be_empty = f.default_factory is dataclasses.MISSING and f.default == ()
+            kwargs.update(nargs="+", type=_scalar_parser(inner, can_be_empty, flag), metavar=inner.__name__.upper())
+            if can_be_empty:
+                kwargs["action"] = _ValuesOrNone
+                kwargs["help"] = kwargs["help"] + "; 'none' for empty"
         elif tp is dict or origin is dict:
             kwargs.update(type=_parse_json_object, metavar="JSON")
         elif tp in (int, float, str, bool):

@@ -18,7 +18,8 @@ override them).
 
 Config flags: every field of the environment, PPO and Motion VAE configs is a flag named
 --env.<field>, --ppo.<field>, --vae.<field> (underscores as dashes, e.g. --env.k-pos,
---ppo.learning-rate, --vae.epochs); booleans also have --no-<flag>; 'none' clears an optional value.
+--ppo.learning-rate, --vae.epochs); booleans also have --no-<flag>; 'none' clears an optional value,
+and empties a list that defaults to empty (e.g. --env.contact-solimp none undoes an --init policy's).
 --worlds is --env.world-count; the environment's seed is derived from --seed."""
 
 # TrainConfig field paths -> extra option strings
