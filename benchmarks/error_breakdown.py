@@ -139,41 +139,39 @@ def main() -> int:
     names = list(smpl_skeleton().names)
     left, right = names.index("left_hip"), names.index("right_hip")
 
-    rows, clips, per_body = [], {}, []
+    hz = policy.env_config.control_hz
+    per_bin = None if args.bin_seconds is None else max(1, int(round(args.bin_seconds * hz)))
+    rows, clips, per_body, profile_rows = [], {}, [], []
     keys = ("global", "pelvis_xy", "pelvis_z", "pelvis_along", "root_relative", "posture", "first_quarter", "last_quarter")
     for name, sim in zip(reference.names, sims):
         frames = sim.body_q.shape[0]
-        b = breakdown(sim.body_q[:, :, :3].astype(np.float64), sim.reference_pos[:frames].astype(np.float64), left, right)
+        sim_pos = sim.body_q[:, :, :3].astype(np.float64)
+        ref_pos = sim.reference_pos[:frames].astype(np.float64)
+        b = breakdown(sim_pos, ref_pos, left, right)
         b["completed"] = not sim.failed
         b["survived"] = frames / sim.reference_pos.shape[0]
         clips[name] = b
         per_body.append(b["per_body"])
         rows.append([name, "yes" if b["completed"] else "no", f"{b['survived']:.2f}"] + [f"{b[k]:.1f}" for k in keys]
                     + [b["lag_frames"]])
+        if per_bin is not None:
+            tp = time_profile(sim_pos, ref_pos, per_bin)
+            tp["ref_speed_m_s"] = [v * hz for v in tp.pop("ref_step_m")]
+            tp["bin_seconds"] = seconds = per_bin / hz
+            b["time_profile"] = tp
+            w = tp["worst_bin"]
+            if w is not None:
+                profile_rows.append([name, f"{w * seconds:.2f}-{(w + 1) * seconds:.2f}", f"{tp['mpjpe_mm'][w]:.1f}",
+                                     " ".join(f"{v:.0f}" for v in tp["mpjpe_mm"]),
+                                     " ".join(f"{v:.1f}" for v in tp["ref_speed_m_s"])])
     mean = {k: float(np.mean([c[k] for c in clips.values()])) for k in keys}
     rows.append(["mean", f"{np.mean([c['completed'] for c in clips.values()]):.2f}",
                  f"{np.mean([c['survived'] for c in clips.values()]):.2f}"] + [f"{mean[k]:.1f}" for k in keys]
                 + [f"{np.mean([c['lag_frames'] for c in clips.values()]):.1f}"])
     _report.print_table(["clip", "completed", "survived", "MPJPE mm", "pelvis xy", "pelvis z", "pelvis along travel",
                          "root-relative", "posture (yaw aligned)", "first quarter", "last quarter", "lag (frames)"], rows)
-    if args.bin_seconds is not None:
-        hz = policy.env_config.control_hz
-        per_bin = max(1, int(round(args.bin_seconds * hz)))
-        seconds = per_bin / hz
-        profile_rows = []
-        for name, sim in zip(reference.names, sims):
-            frames = sim.body_q.shape[0]
-            tp = time_profile(sim.body_q[:, :, :3].astype(np.float64), sim.reference_pos[:frames].astype(np.float64), per_bin)
-            tp["ref_speed_m_s"] = [v * hz for v in tp.pop("ref_step_m")]
-            tp["bin_seconds"] = seconds
-            clips[name]["time_profile"] = tp
-            w = tp["worst_bin"]
-            if w is None:
-                continue
-            profile_rows.append([name, f"{w * seconds:.2f}-{(w + 1) * seconds:.2f}", f"{tp['mpjpe_mm'][w]:.1f}",
-                                 " ".join(f"{v:.0f}" for v in tp["mpjpe_mm"]),
-                                 " ".join(f"{v:.1f}" for v in tp["ref_speed_m_s"])])
-        _report.print_table(["clip", "worst window s", "its MPJPE mm", f"MPJPE mm per {seconds:g} s",
+    if per_bin is not None:
+        _report.print_table(["clip", "worst window s", "its MPJPE mm", f"MPJPE mm per {per_bin / hz:g} s",
                              "reference pelvis speed m/s per window"], profile_rows)
     body_mean = np.mean(per_body, axis=0)
     worst = [(names[i], round(float(body_mean[i]), 1)) for i in np.argsort(-body_mean)[:5]]
