@@ -55,6 +55,10 @@
 #          as refine does, which the from-scratch defaults have had since 2026-12-24 and the bundled policy's own
 #          config has not (0): the clean walks over 40 mm lose it in their gait start, benchmarks/RESULTS.md "The
 #          clean walks' error in time")
+#   look   init with --motion-weights 4 4 1 --env.lookahead-steps 5 15 (the observation also shows the reference's body
+#          positions 1/6 and 1/2 s ahead, kernels/lookahead.py; the bundled policy's first layer is widened with zero
+#          weights for them, so the run starts from its actions: for the abrupt starts that the clean walks lose their
+#          error in and the failing shared clips fall in, benchmarks/RESULTS.md "fall in their first 0.4-1.3 s")
 #   stiff3s16f25 stiff3 with --ppo.steps-per-env 16 --env.first-frame-share 0.25 (the from-scratch settings of
 #          2026-12-24, which the bundled policy's own config does not have: continuing it on them, and on stiff3's
 #          contact; the plane stays the init policy's)
@@ -112,6 +116,7 @@ declare -A FLAGS=([base]="" [bf16]="--ppo.bf16" [kl10]="--ppo.desired-kl 0.1 $OL
                 [plane5]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.floor-height-m 0.005"
                 [shared16]="--init $INIT --init-critic-iterations 20 --motion-weights 16 16 1"
                 [f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.first-frame-share 0.25"
+                [look]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.lookahead-steps 5 15"
                 [stiff3]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3"
                 [stiff3s16f25]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.contact-timeconst-s 0.0125 --env.substeps 3 --ppo.steps-per-env 16 --env.first-frame-share 0.25"
                 [slip]="--init $INIT --init-critic-iterations 20 --motion-weights 4 4 1 --env.w-slip 0.5"

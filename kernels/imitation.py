@@ -254,11 +254,13 @@ def _check(name, arr, shape, dtype):
 
 
 def launch_observation(body_q, body_qd, body_com, ref, frame, clip_last, body_count, obs, device=None, version=OBSERVATION_VERSION):
-    """Write observations (N, observation_size(B)) for all worlds. ``ref`` = (pos, rot, vel, angvel) arrays;
+    """Write observations (N, observation_size(B)), the first columns of ``obs``, for all worlds. ``ref`` = (pos, rot, vel, angvel) arrays;
     ``version`` one of :data:`OBSERVATION_VERSIONS`."""
     n = frame.shape[0]
     _check("body_q", body_q, (n * body_count,), wp.transform)
-    _check("obs", obs, (n, observation_size(body_count)), wp.float32)
+    # the columns after observation_size(B) belong to other kernels (kernels/lookahead.py)
+    if obs.ndim != 2 or obs.shape[0] != n or obs.shape[1] < observation_size(body_count) or obs.dtype != wp.float32:
+        raise ValueError(f"obs: expected float32 (n, >= {observation_size(body_count)}), got {obs.dtype} {obs.shape}")
     wp.launch(
         imitation_observation_kernel,
         dim=n,

@@ -450,3 +450,21 @@ def test_a_step_launched_kernel_by_kernel_advances_the_state_as_its_graph_does()
     torch.cuda.synchronize()
     torch.testing.assert_close(envs[1].obs, envs[0].obs, rtol=1e-4, atol=1e-4)
     assert torch.equal(envs[1].episode_length, envs[0].episode_length)
+
+
+def test_lookahead_columns_follow_the_imitation_ones_and_equal_the_numpy_twin(env):
+    from morph_warp.kernels import imitation, lookahead
+
+    e = ImitationEnv(env.reference, EnvConfig(world_count=4, seed=1, first_frame_share=0.0, lookahead_steps=(5, 15)),
+                     device="cpu")
+    e.reset()
+    for _ in range(3):
+        e.step(torch.zeros(4, 69))
+    d = imitation.observation_size(24)
+    assert e.observation_size == d + lookahead.lookahead_size(24, 2) == d + 144
+    want = lookahead.lookahead_numpy(e.state.body_q.numpy(), e.ref[0].numpy(), e._frame.numpy(), e._clip_last.numpy(), [5, 15], 24)
+    np.testing.assert_allclose(e.obs[:, d:].numpy(), want, atol=2e-5)
+    # the imitation columns are those of an env without lookahead in the same state
+    plain = imitation.observation_numpy(e.state.body_q.numpy(), e.state.body_qd.numpy(), e.worlds.model.body_com.numpy(),
+                                        tuple(a.numpy() for a in e.ref), e._frame.numpy(), e._clip_last.numpy(), 24)
+    np.testing.assert_allclose(e.obs[:, :d].numpy(), plain, atol=2e-4)

@@ -219,6 +219,54 @@ def test_init_starts_a_new_run_from_a_policy(first_run, tmp_path):
     assert not any(torch.equal(new["actor_critic"][k], old["actor_critic"][k]) for k in critic)
 
 
+def test_init_widens_a_policy_for_lookahead_and_refine_runs_it(first_run, tmp_path):
+    from morph_warp.kernels.imitation import observation_size
+    from morph_warp.pipeline.policy import load_policy
+    from morph_warp.pipeline.refine import read_inputs, refine_motions
+
+    src = _load(first_run["dir"] / "checkpoint.pt")["runner"]["ppo"]
+    d = tmp_path / "run"
+    code, text = _train("--motions", SAMPLE, "--out", str(d), "--iterations", "1", "--init",
+                        str(first_run["dir"] / "checkpoint.pt"), "--init-critic-iterations", "1",
+                        "--env.lookahead-steps", "5", "15", *TINY)
+    assert code == 0, text
+    assert "its first layer widened by 144 zero-weight inputs for --env.lookahead-steps 5 15" in text
+    ckpt = _load(d / "checkpoint.pt")
+    assert ckpt["config"]["env"]["lookahead_steps"] == [5, 15]
+    # the critic-only iteration leaves the actor as widened: the old columns as they were, zeros for the new
+    w_old, w_new = src["actor_critic"]["actor.0.weight"], ckpt["runner"]["ppo"]["actor_critic"]["actor.0.weight"]
+    d_old = observation_size(24)
+    assert w_old.shape[1] == d_old and w_new.shape[1] == d_old + 144
+    assert torch.equal(w_new[:, :d_old], w_old) and not w_new[:, d_old:].any()
+    # the normaliser's statistics of the new columns are the new run's own (the old ones moved on by one update)
+    norm = ckpt["runner"]["ppo"]["normalizer"]
+    assert norm["mean"].shape == (d_old + 144,) and norm["count"] > src["normalizer"]["count"]
+    # refine builds the env the policy's config names and takes its observations
+    policy = load_policy(d / "checkpoint.pt")
+    assert policy.observation_size == d_old + 144
+    clip = refine_motions(read_inputs([SAMPLE]), policy, device="cpu", workers=1).clips[0]
+    assert clip.simulated_frames > 1 and clip.refined_joints.shape[1:] == (24, 3)
+
+
+def test_widened_inputs_keep_the_actions_for_any_new_value():
+    from morph_warp.pipeline.train import widened_inputs
+    from morph_warp.rl.models import mlp
+    from morph_warp.rl.normalizer import RunningNormalizer
+
+    torch.manual_seed(0)
+    old, new = mlp(10, (16,), 3, 0.01), mlp(14, (16,), 3, 0.01)
+    norm_old, norm_new = RunningNormalizer(10), RunningNormalizer(14)
+    norm_old.update(torch.randn(50, 10) * 3 + 1)
+    actor, norm = widened_inputs(old.state_dict(), norm_old.state_dict(), 4)
+    new.load_state_dict(actor)
+    norm_new.load_state_dict(norm)
+    x = torch.randn(5, 10)
+    wide = torch.cat([x, 100 * torch.randn(5, 4)], dim=1)
+    torch.testing.assert_close(new(norm_new(wide)), old(norm_old(x)))
+    assert torch.equal(norm["var"][10:], torch.ones(4, dtype=norm["var"].dtype)) and not norm["mean"][10:].any()
+    assert old.state_dict()["0.weight"].shape == (16, 10)  # the input dicts are not changed
+
+
 def test_init_trains_only_the_critic_first(first_run, tmp_path):
     src = _load(first_run["dir"] / "checkpoint.pt")["runner"]["ppo"]["actor_critic"]
     d = tmp_path / "run"

@@ -79,6 +79,12 @@ ENV_CASES = [
     ("contact_solimp", (0.9, 0.95), "--env.contact-solimp", "takes 3 or 5 values (dmin dmax width [midpoint power]), got 2"),
     ("contact_solimp", "0.9", "--env.contact-solimp",
      "must be numbers (dmin dmax width [midpoint power]) or empty, got '0.9'"),
+    ("lookahead_steps", (1, 5), "--env.lookahead-steps", "must be at most 4 increasing frames from 2 to 90, got [1, 5]"),
+    ("lookahead_steps", (15, 5), "--env.lookahead-steps", "must be at most 4 increasing frames from 2 to 90, got [15, 5]"),
+    ("lookahead_steps", (5, 5), "--env.lookahead-steps", "must be at most 4 increasing frames from 2 to 90, got [5, 5]"),
+    ("lookahead_steps", (2, 3, 4, 5, 6), "--env.lookahead-steps",
+     "must be at most 4 increasing frames from 2 to 90, got [2, 3, 4, 5, 6]"),
+    ("lookahead_steps", (5.0,), "--env.lookahead-steps", "must be integers (policy frames ahead) or empty, got (5.0,)"),
 ]
 
 PPO_CASES = [

@@ -248,17 +248,49 @@ def _load_init_policy(cfg: TrainConfig):
     return policy
 
 
-def _start_from_policy(runner, policy, path, log) -> None:
+def widened_inputs(actor_state: dict, normalizer_state: dict | None, extra: int) -> tuple[dict, dict | None]:
+    """An actor's state dict (``rl.models.mlp``: first layer ``0.weight`` (H, D), ``0.bias``) and its observation
+    normaliser's (``mean``, ``var`` (D,), ``count``) for ``extra`` more observation columns after the D it had: zero
+    weights from them, so the actor's output is unchanged for any value there, and the identity normalisation (mean 0,
+    var 1) for them until the running statistics take them in. The inputs are not changed."""
+    import torch
+
+    actor = dict(actor_state)
+    w = actor["0.weight"]
+    actor["0.weight"] = torch.cat([w, w.new_zeros(w.shape[0], extra)], dim=1)
+    if normalizer_state is None:
+        return actor, None
+    norm = dict(normalizer_state)
+    norm["mean"] = torch.cat([norm["mean"], norm["mean"].new_zeros(extra)])
+    norm["var"] = torch.cat([norm["var"], norm["var"].new_ones(extra)])
+    return actor, norm
+
+
+def _start_from_policy(runner, env, policy, path, log) -> None:
     """Copy the actor weights and the observation normaliser of ``policy`` (from :func:`_load_init_policy`) into
-    ``runner`` (the critic and the optimiser keep their fresh state). InputError when the env's sizes differ."""
+    ``runner`` (the critic and the optimiser keep their fresh state). A policy without lookahead
+    (``EnvConfig.lookahead_steps``) starts a run with it through :func:`widened_inputs`. InputError when the env's
+    sizes differ otherwise."""
+    from morph_warp.kernels.lookahead import lookahead_size
+
     model = runner.actor_critic
-    if (policy.observation_size, policy.action_size) != (model.obs_dim, model.act_dim):
+    actor = policy.actor_critic.actor.state_dict()
+    normalizer = policy.normalizer.state_dict() if policy.normalizer is not None else None
+    extra = model.obs_dim - policy.observation_size
+    steps = tuple(env.config.lookahead_steps)
+    widen = (extra > 0 and policy.action_size == model.act_dim and steps and not tuple(policy.env_config.lookahead_steps)
+             and extra == lookahead_size(env.body_count, len(steps)))
+    if widen:
+        actor, normalizer = widened_inputs(actor, normalizer, extra)
+    elif (policy.observation_size, policy.action_size) != (model.obs_dim, model.act_dim):
         raise InputError(path, f"its policy sees {policy.observation_size} observations and acts on {policy.action_size} dimensions; "
                                f"this env has {model.obs_dim} and {model.act_dim}")
-    model.actor.load_state_dict(policy.actor_critic.actor.state_dict())
+    model.actor.load_state_dict(actor)
     if runner.normalizer is not None:
-        runner.normalizer.load_state_dict(policy.normalizer.state_dict())
-    log(f"policy initialised from {path} (its iteration {policy.iteration}, {policy.env_steps:,} env steps)")
+        runner.normalizer.load_state_dict(normalizer)
+    log(f"policy initialised from {path} (its iteration {policy.iteration}, {policy.env_steps:,} env steps)"
+        + (f"; its first layer widened by {extra} zero-weight inputs for --env.lookahead-steps {' '.join(map(str, steps))}"
+           if widen else ""))
 
 
 def load_motions(paths, format: str | None = None, fps: float | None = None, max_tilt_deg: float = 10.0) -> list:
@@ -520,7 +552,7 @@ def _train(cfg: TrainConfig, log, ctx) -> dict:
             for group in runner.ppo.optimizer.param_groups:
                 group["lr"] = float(cfg.ppo.learning_rate)
     elif init_policy is not None:
-        _start_from_policy(runner, init_policy, cfg.init, log)
+        _start_from_policy(runner, env, init_policy, cfg.init, log)
     if ctx.active:
         ctx.broadcast_module(runner.actor_critic)
         if runner.normalizer is not None:

@@ -17,6 +17,10 @@ import numbers
 from morph_warp.errors import InputError
 
 ACTION_MODES = ("residual", "absolute")
+MAX_LOOKAHEAD_STEPS = 4
+"""at most this many ``EnvConfig.lookahead_steps`` (each adds 72 observation columns for the SMPL humanoid)"""
+MAX_LOOKAHEAD_FRAMES = 90
+"""the farthest lookahead, policy frames (3 s at 30 Hz)"""
 
 
 def _flag(prefix: str, name: str) -> str:
@@ -135,6 +139,11 @@ def validate_env_config(cfg, prefix: str = "env.") -> None:
         except ValueError as err:
             c.fail("contact_solimp", str(err).removeprefix("solimp "))
     c.number("toe_gain_scale", 0, low_open=True)
+    steps = c.value("lookahead_steps")
+    if not isinstance(steps, (tuple, list)) or not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in steps):
+        c.fail("lookahead_steps", f"must be integers (policy frames ahead) or empty, got {steps!r}")
+    if len(steps) > MAX_LOOKAHEAD_STEPS or any(not 2 <= v <= MAX_LOOKAHEAD_FRAMES for v in steps) or list(steps) != sorted(set(steps)):
+        c.fail("lookahead_steps", f"must be at most {MAX_LOOKAHEAD_STEPS} increasing frames from 2 to {MAX_LOOKAHEAD_FRAMES}, got {list(steps)}")
     c.number("float_window_s", 0)
     if c.integer("observation_version", 1) not in OBSERVATION_VERSIONS:
         c.fail("observation_version", f"must be one of {', '.join(map(str, OBSERVATION_VERSIONS))}, got {cfg.observation_version}")

@@ -18,7 +18,7 @@ import numpy as np
 import warp as wp
 
 import newton
-from morph_warp.kernels import contact_slip, env_ops, imitation, sampling
+from morph_warp.kernels import contact_slip, env_ops, imitation, lookahead, sampling
 from morph_warp.kernels.shape_height import warp_shapes
 from morph_warp.motion.body_shapes import smpl_body_shapes
 from morph_warp.sim.humanoid import build_humanoid_worlds
@@ -191,6 +191,13 @@ class EnvConfig:
     0.001) it rose (shared 0.65 -> 0.74 and 0.73 mm, walks 0.12 -> 0.14), the walks' MPJPE by 0.7-1.1 mm, and a
     humanoid held standing at 120 Hz rocked and sank up to 12 mm instead of 0.7 (benchmarks/RESULTS.md, "A harder
     contact impedance")"""
+    lookahead_steps: tuple[int, ...] = ()
+    """policy frames after the current one whose reference body positions the observation also shows, about the
+    simulated root in its heading frame (``kernels/lookahead.py``; each >= 2, since the imitation columns already show
+    the next frame), e.g. (5, 15): 1/6 and 1/2 s ahead at 30 Hz. The clean walks lose their error, and the shared
+    clips that fail fall, in their first second, where the reference starts to move abruptly (benchmarks/RESULTS.md).
+    Empty: no lookahead (every policy trained before 2026-12-25). ``--init`` from a policy without it widens that
+    policy's first layer with zero weights for the new columns, so the run starts from the same actions"""
     toe_gain_scale: float = 1.0
     """factor on both PD gains of the two toe joints (SMPL's left/right_foot; the PHC table's 500/50, Morph's 200/20).
     The toe boxes are light (about 0.25 kg) and their drives stiff, so a reference toe that points below the sole
@@ -408,7 +415,9 @@ class ImitationEnv:
         self._root_com = arr(model.body_com.numpy().reshape(n, b, 3)[:, 0], wp.vec3)
 
         self._actions = wp.zeros((n, self.hinge_count), dtype=wp.float32, device=d)
-        self._obs = wp.zeros((n, imitation.observation_size(b)), dtype=wp.float32, device=d)
+        self._lookahead = arr(np.asarray(cfg.lookahead_steps, np.int32), wp.int32) if cfg.lookahead_steps else None
+        width = imitation.observation_size(b) + lookahead.lookahead_size(b, len(cfg.lookahead_steps))
+        self._obs = wp.zeros((n, width), dtype=wp.float32, device=d)
         self._terms = wp.zeros((n, len(self.term_names)), dtype=wp.float32, device=d)
         self._reward = wp.zeros(n, dtype=wp.float32, device=d)
         self._mpjpe = wp.zeros(n, dtype=wp.float32, device=d)
@@ -491,6 +500,9 @@ class ImitationEnv:
         imitation.launch_observation(s.body_q, s.body_qd, self.worlds.model.body_com, self.ref, self._frame,
                                      self._clip_last, self.body_count, self._obs, device=self.device,
                                      version=self.config.observation_version)
+        if self._lookahead is not None:
+            lookahead.launch_lookahead(s.body_q, self.ref[0], self._frame, self._clip_last, self._lookahead, self.body_count,
+                                       imitation.observation_size(self.body_count), self._obs, device=self.device)
 
     def _physics(self):
         w = self.worlds
