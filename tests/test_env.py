@@ -468,3 +468,22 @@ def test_lookahead_columns_follow_the_imitation_ones_and_equal_the_numpy_twin(en
     plain = imitation.observation_numpy(e.state.body_q.numpy(), e.state.body_qd.numpy(), e.worlds.model.body_com.numpy(),
                                         tuple(a.numpy() for a in e.ref), e._frame.numpy(), e._clip_last.numpy(), 24)
     np.testing.assert_allclose(e.obs[:, :d].numpy(), plain, atol=2e-4)
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs CUDA")
+def test_on_cuda_the_lookahead_columns_of_the_captured_step_equal_the_numpy_twin():
+    """The lookahead kernel inside the step's CUDA graph (``kernels/lookahead.py``) reads the frames the step reached."""
+    from morph_warp.assets import asset_path
+    from morph_warp.kernels import imitation, lookahead
+    from morph_warp.motion.formats import read_motions
+
+    reference = build_reference(read_motions(asset_path("samples/run_in_circle_results.npy")), 30.0)
+    e = ImitationEnv(reference, EnvConfig(world_count=16, seed=1, lookahead_steps=(2, 15, 90)), device="cuda")
+    e.reset()
+    for _ in range(20):
+        e.step(torch.zeros((16, e.action_size), device="cuda"))
+    wp.synchronize()
+    d = imitation.observation_size(24)
+    want = lookahead.lookahead_numpy(e.state.body_q.numpy(), e.ref[0].numpy(), e._frame.numpy(), e._clip_last.numpy(),
+                                     [2, 15, 90], 24)
+    np.testing.assert_allclose(e.obs[:, d:].cpu().numpy(), want, atol=1e-4)
