@@ -468,6 +468,8 @@ def test_lookahead_columns_follow_the_imitation_ones_and_equal_the_numpy_twin(en
     plain = imitation.observation_numpy(e.state.body_q.numpy(), e.state.body_qd.numpy(), e.worlds.model.body_com.numpy(),
                                         tuple(a.numpy() for a in e.ref), e._frame.numpy(), e._clip_last.numpy(), 24)
     np.testing.assert_allclose(e.obs[:, :d].numpy(), plain, atol=2e-4)
+    with pytest.raises(ValueError, match="lookahead_steps"):
+        ImitationEnv(env.reference, EnvConfig(world_count=2, lookahead_steps=(0, 5)), device="cpu")
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs CUDA")

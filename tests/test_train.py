@@ -219,7 +219,7 @@ def test_init_starts_a_new_run_from_a_policy(first_run, tmp_path):
     assert not any(torch.equal(new["actor_critic"][k], old["actor_critic"][k]) for k in critic)
 
 
-def test_init_widens_a_policy_for_lookahead_and_refine_runs_it(first_run, tmp_path):
+def test_init_widens_a_policy_for_lookahead_and_refine_runs_it(first_run, tmp_path, capsys):
     from morph_warp.kernels.imitation import observation_size
     from morph_warp.pipeline.policy import load_policy
     from morph_warp.pipeline.refine import read_inputs, refine_motions
@@ -238,14 +238,22 @@ def test_init_widens_a_policy_for_lookahead_and_refine_runs_it(first_run, tmp_pa
     d_old = observation_size(24)
     assert w_old.shape[1] == d_old and w_new.shape[1] == d_old + 144
     assert torch.equal(w_new[:, :d_old], w_old) and not w_new[:, d_old:].any()
-    # the normaliser's statistics of the new columns are the new run's own (the old ones moved on by one update)
+    # the normaliser's statistics of the new columns start from the reset observations (heights about the root:
+    # the z components' mean is well below 0, not the identity's 0) and the old ones moved on by one update
     norm = ckpt["runner"]["ppo"]["normalizer"]
     assert norm["mean"].shape == (d_old + 144,) and norm["count"] > src["normalizer"]["count"]
+    z = norm["mean"][d_old:].reshape(2, 24, 3)[..., 2]
+    assert (z[:, 10:12] < -0.5).all()  # the feet (SMPL bodies 10, 11) are far below the pelvis
+    assert not torch.equal(norm["var"][d_old:], torch.ones(144, dtype=norm["var"].dtype))
     # refine builds the env the policy's config names and takes its observations
     policy = load_policy(d / "checkpoint.pt")
     assert policy.observation_size == d_old + 144
     clip = refine_motions(read_inputs([SAMPLE]), policy, device="cpu", workers=1).clips[0]
     assert clip.simulated_frames > 1 and clip.refined_joints.shape[1:] == (24, 3)
+    # a policy with lookahead does not start a run whose columns would mean other frames
+    code, text = _train("--motions", SAMPLE, "--out", str(tmp_path / "other"), "--iterations", "0", "--init",
+                        str(d / "checkpoint.pt"), "--env.lookahead-steps", "3", "10", *TINY)
+    assert code == 2 and "trained with --env.lookahead-steps 5 15, not 3 10" in capsys.readouterr().err
 
 
 def test_widened_inputs_keep_the_actions_for_any_new_value():
@@ -265,6 +273,13 @@ def test_widened_inputs_keep_the_actions_for_any_new_value():
     torch.testing.assert_close(new(norm_new(wide)), old(norm_old(x)))
     assert torch.equal(norm["var"][10:], torch.ones(4, dtype=norm["var"].dtype)) and not norm["mean"][10:].any()
     assert old.state_dict()["0.weight"].shape == (16, 10)  # the input dicts are not changed
+    # with a sample, the new columns start at its statistics; the old ones and the count stay
+    sample = torch.randn(30, 4, dtype=torch.float64) * 2 + 5
+    _, norm = widened_inputs(old.state_dict(), norm_old.state_dict(), 4, sample=sample)
+    torch.testing.assert_close(norm["mean"][10:], sample.mean(0))
+    torch.testing.assert_close(norm["var"][10:], sample.var(0, unbiased=False))
+    torch.testing.assert_close(norm["mean"][:10], norm_old.mean)
+    torch.testing.assert_close(norm["count"], norm_old.count)
 
 
 def test_init_trains_only_the_critic_first(first_run, tmp_path):

@@ -248,11 +248,14 @@ def _load_init_policy(cfg: TrainConfig):
     return policy
 
 
-def widened_inputs(actor_state: dict, normalizer_state: dict | None, extra: int) -> tuple[dict, dict | None]:
+def widened_inputs(actor_state: dict, normalizer_state: dict | None, extra: int, sample=None) -> tuple[dict, dict | None]:
     """An actor's state dict (``rl.models.mlp``: first layer ``0.weight`` (H, D), ``0.bias``) and its observation
     normaliser's (``mean``, ``var`` (D,), ``count``) for ``extra`` more observation columns after the D it had: zero
-    weights from them, so the actor's output is unchanged for any value there, and the identity normalisation (mean 0,
-    var 1) for them until the running statistics take them in. The inputs are not changed."""
+    weights from them, so the actor's output is unchanged for any value there. The normaliser keeps its count (the
+    old policy's whole history), which weighs each later update by n / (count + n), so its statistics of the new
+    columns would hardly move from where they start: they start as those of ``sample`` (M, extra), e.g. the new
+    columns of the reset observations of every world, or else as the identity (mean 0, var 1). The inputs are not
+    changed."""
     import torch
 
     actor = dict(actor_state)
@@ -261,8 +264,14 @@ def widened_inputs(actor_state: dict, normalizer_state: dict | None, extra: int)
     if normalizer_state is None:
         return actor, None
     norm = dict(normalizer_state)
-    norm["mean"] = torch.cat([norm["mean"], norm["mean"].new_zeros(extra)])
-    norm["var"] = torch.cat([norm["var"], norm["var"].new_ones(extra)])
+    mean, var = norm["mean"], norm["var"]
+    if sample is None:
+        new_mean, new_var = mean.new_zeros(extra), var.new_ones(extra)
+    else:
+        x = torch.as_tensor(sample).to(device=mean.device, dtype=mean.dtype).reshape(-1, extra)
+        new_mean, new_var = x.mean(0), x.var(0, unbiased=False)
+    norm["mean"] = torch.cat([mean, new_mean])
+    norm["var"] = torch.cat([var, new_var])
     return actor, norm
 
 
@@ -277,14 +286,18 @@ def _start_from_policy(runner, env, policy, path, log) -> None:
     actor = policy.actor_critic.actor.state_dict()
     normalizer = policy.normalizer.state_dict() if policy.normalizer is not None else None
     extra = model.obs_dim - policy.observation_size
-    steps = tuple(env.config.lookahead_steps)
-    widen = (extra > 0 and policy.action_size == model.act_dim and steps and not tuple(policy.env_config.lookahead_steps)
+    steps, saved_steps = tuple(env.config.lookahead_steps), tuple(policy.env_config.lookahead_steps)
+    widen = (extra > 0 and policy.action_size == model.act_dim and steps and not saved_steps
              and extra == lookahead_size(env.body_count, len(steps)))
     if widen:
-        actor, normalizer = widened_inputs(actor, normalizer, extra)
+        # the runner has reset the env: its observations are every world's reset state
+        actor, normalizer = widened_inputs(actor, normalizer, extra, sample=env.obs[:, policy.observation_size:])
     elif (policy.observation_size, policy.action_size) != (model.obs_dim, model.act_dim):
         raise InputError(path, f"its policy sees {policy.observation_size} observations and acts on {policy.action_size} dimensions; "
                                f"this env has {model.obs_dim} and {model.act_dim}")
+    elif saved_steps and steps != saved_steps:
+        raise InputError(path, f"its policy was trained with --env.lookahead-steps {' '.join(map(str, saved_steps))}, "
+                               f"not {' '.join(map(str, steps))}: the columns would mean other frames")
     model.actor.load_state_dict(actor)
     if runner.normalizer is not None:
         runner.normalizer.load_state_dict(normalizer)

@@ -415,6 +415,8 @@ class ImitationEnv:
         self._root_com = arr(model.body_com.numpy().reshape(n, b, 3)[:, 0], wp.vec3)
 
         self._actions = wp.zeros((n, self.hinge_count), dtype=wp.float32, device=d)
+        if any(int(k) < 1 for k in cfg.lookahead_steps):  # a frame behind the current one would read another clip's
+            raise ValueError(f"lookahead_steps must be >= 1 frame ahead, got {tuple(cfg.lookahead_steps)}")
         self._lookahead = arr(np.asarray(cfg.lookahead_steps, np.int32), wp.int32) if cfg.lookahead_steps else None
         width = imitation.observation_size(b) + lookahead.lookahead_size(b, len(cfg.lookahead_steps))
         self._obs = wp.zeros((n, width), dtype=wp.float32, device=d)
